@@ -1,0 +1,436 @@
+"""The pybullet testbed: the Titan II with hydraulic joints, the gripped plate and the receptacle.
+
+:class:`PybulletTestbed` implements :class:`autoinsert.robot.interface.RobotInterface`:
+``read()`` advances the physics by one 10 ms control period (``substeps``
+pybullet steps with the latched servovalve command) and returns what the
+sensors give. Truth (the arm's real angles, the plate's pose, contact forces)
+is available through :meth:`PybulletTestbed.truth` for evaluation and tests,
+never through the robot interface.
+
+Physics settings (documented in docs/testbed.md): 1 ms time step, 10 sub-steps
+per control tick, 100 solver iterations, contact ERP 0.2, friction 0.2 on the
+plate and the receptacle, box primitives only. The arm's links carry no
+collision shapes: only the plate (with its tubes and handle) touches the fixture.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+import pybullet as pb
+
+from autoinsert.fixture import PlateGeometry, ReceptacleGeometry
+from autoinsert.robot.interface import Lifecycle, LifecycleMachine, RobotState, ValveCommand
+from autoinsert.robot.kinematics import Kinematics, check_joint_vector
+from autoinsert.robot.model import ModelError, NominalModel, default_model
+from autoinsert.robot.urdf import PAYLOAD_LINK, Box, PayloadBody, urdf_from_model
+
+from .hydraulics import FrictionParams, HydraulicParams, actuator_torque, default_friction, valve_opening
+from .sensors import BaseSensorNoise, WristBridgeModel, quantize_resolver
+from .true_arm import ArmErrors, resolver_reading, true_model
+
+__all__ = [
+    "PhysicsParams",
+    "TestbedConfig",
+    "SimTruth",
+    "PybulletTestbed",
+    "payload_for",
+    "contact_forces_on_a",
+    "TESTBED_PAYLOADS",
+]
+
+TESTBED_PAYLOADS = ("plate", "empty", "heavy")
+
+
+@dataclass(frozen=True)
+class PhysicsParams:
+    """pybullet settings; see the module docstring for why these values."""
+
+    time_step_s: float = 0.001
+    solver_iterations: int = 100
+    contact_erp: float = 0.2
+    friction: float = 0.2
+
+    def __post_init__(self) -> None:
+        if not (0 < self.time_step_s <= 0.005):
+            raise ModelError(f"PhysicsParams.time_step_s: expected (0, 0.005] s, got {self.time_step_s!r}")
+        if not (isinstance(self.solver_iterations, int) and self.solver_iterations > 0):
+            raise ModelError(f"PhysicsParams.solver_iterations: expected a positive integer, got {self.solver_iterations!r}")
+        if not (0 < self.contact_erp <= 1):
+            raise ModelError(f"PhysicsParams.contact_erp: expected (0, 1], got {self.contact_erp!r}")
+
+
+def payload_for(name: str | PayloadBody, model: NominalModel) -> PayloadBody | None:
+    """The testbed's true payload body for a payload name (or a body given directly).
+
+    ``plate`` is the box model of the replica plate; other names of the model
+    become a point-like body of the nominal mass with a small inertia.
+    """
+    if isinstance(name, PayloadBody):
+        return name
+    if name == "plate":
+        return PlateGeometry().payload_body()
+    spec = model.payload(name)  # raises with the list of known payloads
+    if spec.mass_kg == 0:
+        return None
+    inertia = np.eye(3) * spec.mass_kg * 0.01
+    return PayloadBody(spec.name, spec.mass_kg, spec.com_in_tool_m, tuple(map(tuple, inertia.tolist())))  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class TestbedConfig:
+    """Everything that defines one testbed; validated on construction."""
+
+    __test__ = False  # not a pytest test class
+
+    model: NominalModel = field(default_factory=default_model)
+    payload: str | PayloadBody = "plate"
+    receptacle: ReceptacleGeometry | None = field(default_factory=ReceptacleGeometry)
+    q0_rad: tuple[float, ...] | None = None
+    errors: ArmErrors = field(default_factory=ArmErrors)
+    hydraulics: HydraulicParams = field(default_factory=HydraulicParams)
+    friction: FrictionParams | None = None
+    physics: PhysicsParams = field(default_factory=PhysicsParams)
+    base_noise: BaseSensorNoise = field(default_factory=BaseSensorNoise)
+    wrist_seed: int = 7
+    seed: int = 0
+    noise: bool = True
+
+    def __post_init__(self) -> None:
+        payload_for(self.payload, self.model)  # unknown payload names fail here, with the list
+        if self.q0_rad is not None:
+            try:
+                check_joint_vector(self.model, np.asarray(self.q0_rad, dtype=float))
+            except ValueError as exc:
+                raise ModelError(f"TestbedConfig.q0_rad: {exc}") from None
+        period = self.model.period_s / self.physics.time_step_s
+        if abs(period - round(period)) > 1e-6:
+            raise ModelError(
+                f"PhysicsParams.time_step_s: {self.physics.time_step_s!r} s does not divide the control period {self.model.period_s!r} s"
+            )
+
+
+@dataclass(frozen=True)
+class SimTruth:
+    """Ground truth for evaluation (never given to the controller)."""
+
+    t_s: float
+    q_rad: np.ndarray
+    qdot_rad_s: np.ndarray
+    joint_torque_nm: np.ndarray
+    tool_pose: np.ndarray  # 4x4 in base
+    plate_pose_in_receptacle: np.ndarray | None
+    contact_wrench_tool: np.ndarray  # [F; M] on the payload, base axes, about the tool origin
+    contact_points: tuple[tuple[np.ndarray, np.ndarray, float], ...]  # (point in base, force on plate, normal force)
+    wrist_wrench: np.ndarray  # true sensor-frame wrench, before noise and bridges
+
+
+class PybulletTestbed(LifecycleMachine):
+    """The simulated Titan II behind the robot interface."""
+
+    def __init__(self, config: TestbedConfig | None = None) -> None:
+        super().__init__()
+        self.config = config or TestbedConfig()
+        self.model = self.config.model
+        self.period_s = self.model.period_s
+        self._client: int | None = None
+        self._cmd = np.zeros(6)
+        self._hydraulics_on = True
+        self._tick = 0
+        self._substeps = int(round(self.period_s / self.config.physics.time_step_s))
+
+    # ---------------------------------------------------------------- lifecycle
+    def _on_configure(self) -> None:
+        cfg = self.config
+        self._true = true_model(self.model, cfg.errors)
+        self._payload = payload_for(cfg.payload, self.model)
+        self._truth_kin = Kinematics(self._true, self._payload)
+        self._rng = np.random.default_rng(cfg.seed) if cfg.noise else None
+        self._wrist = WristBridgeModel.make(self.model.wrist_noise.mean, self.model.wrist_noise.stddev, cfg.wrist_seed)
+        self._friction = cfg.friction or default_friction(self.model)
+        self._tmax = np.array([j.max_torque_nm for j in self.model.joints])
+        self._wmax = np.array([j.max_speed_rad_s for j in self.model.joints])
+        self._gain = np.asarray(cfg.hydraulics.pressure_gain)
+        self._stiction = np.asarray(self._friction.stiction_nm)
+        self._coulomb = np.asarray(self._friction.coulomb_nm)
+        self._viscous = np.asarray(self._friction.viscous_nms)
+        if self._client is not None:
+            pb.disconnect(self._client)
+        self._client = pb.connect(pb.DIRECT)
+        self._build_world()
+        q0 = np.asarray(cfg.q0_rad if cfg.q0_rad is not None else self.ready_pose(), dtype=float)
+        self._reset_arm(q0)
+        self._cmd = np.zeros(6)
+        self._spool = np.zeros(6)
+        self._hydraulics_on = True
+        self._tick = 0
+        self._t = 0.0
+        self._prev_v = np.zeros(6)
+        self._lock_q: list[float] | None = None
+        self._sense()
+
+    def _on_activate(self) -> None:
+        self._cmd = np.zeros(6)
+
+    def _on_deactivate(self) -> None:
+        self._cmd = np.zeros(6)
+
+    def _on_shutdown(self) -> None:
+        if self._client is not None:
+            pb.disconnect(self._client)
+            self._client = None
+
+    def _on_error(self, reason: str) -> None:
+        self._cmd = np.zeros(6)
+        self._hydraulics_on = False
+
+    # ---------------------------------------------------------------- world
+    def _build_world(self) -> None:
+        c = self._client
+        phys = self.config.physics
+        pb.setGravity(*self.model.gravity_m_s2, physicsClientId=c)
+        pb.setPhysicsEngineParameter(
+            fixedTimeStep=phys.time_step_s,
+            numSolverIterations=phys.solver_iterations,
+            numSubSteps=0,
+            contactERP=phys.contact_erp,
+            physicsClientId=c,
+        )
+        text = urdf_from_model(self._true, self._payload, frame_mass_kg=1e-3)
+        fd, path = tempfile.mkstemp(suffix=".urdf", prefix="titan2_")
+        try:
+            with os.fdopen(fd, "w") as fh:
+                fh.write(text)
+            self._arm = pb.loadURDF(
+                path, useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c
+            )
+        finally:
+            os.unlink(path)
+        names = {pb.getJointInfo(self._arm, j, physicsClientId=c)[12].decode(): j for j in range(pb.getNumJoints(self._arm, physicsClientId=c))}
+        self._joints = [names[j.name] for j in self.model.joints]
+        self._link = names
+        for j in range(-1, pb.getNumJoints(self._arm, physicsClientId=c)):
+            pb.changeDynamics(self._arm, j, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0, physicsClientId=c)
+        # Bullet combines the two bodies' coefficients by product: sqrt on each gives mu.
+        mu_each = math.sqrt(phys.friction)
+        if PAYLOAD_LINK in names:
+            pb.changeDynamics(self._arm, names[PAYLOAD_LINK], lateralFriction=mu_each, physicsClientId=c)
+        self._fixture = None
+        rec = self.config.receptacle
+        if rec is not None:
+            self._fixture = _static_boxes(c, rec.boxes_in_receptacle(), rec.pose_in_base())
+            pb.changeDynamics(self._fixture, -1, lateralFriction=mu_each, physicsClientId=c)
+        self._payload_link = names.get(PAYLOAD_LINK)
+        self._tool_fid = self._truth_kin.frame_id("tool")
+        self._sensor_fid = self._truth_kin.frame_id("wrist_sensor")
+
+    def _reset_arm(self, q: np.ndarray) -> None:
+        for j, qi in zip(self._joints, q):
+            pb.resetJointState(self._arm, j, float(qi), 0.0, physicsClientId=self._client)
+
+    def ready_pose(self) -> np.ndarray:
+        """Joint angles (true arm) that hold the plate 60 mm above its seated pose, or a folded pose."""
+        from autoinsert.robot.ik import IKError, solve_ik
+
+        rec = self.config.receptacle
+        seed = np.array([0.0, -0.6, 2.0, -1.35, 0.0, 0.0])
+        if rec is None:
+            return seed
+        T = rec.pose_in_base() @ _translation(np.array(rec.plate.tool_origin_in_plate()) + [0, 0, 0.06])
+        try:
+            return solve_ik(self._truth_kin, T, seed).q_rad
+        except IKError:
+            return seed
+
+    # ---------------------------------------------------------------- interface
+    def read(self) -> RobotState:
+        """Advance one control period with the latched command and return the sensed state."""
+        self._require(Lifecycle.INACTIVE, Lifecycle.ACTIVE, Lifecycle.ERROR, what="read()")
+        powered = self._lifecycle is Lifecycle.ACTIVE and self._hydraulics_on
+        dt = self.config.physics.time_step_s
+        for _ in range(self._substeps):
+            self._substep(powered, dt)
+        self._tick += 1
+        self._t = self._tick * self.period_s
+        return self._sense()
+
+    def write(self, command: ValveCommand) -> None:
+        """Latch servovalve voltages for the next period (only while active)."""
+        if not isinstance(command, ValveCommand):
+            raise TypeError(f"write() takes a ValveCommand, got {type(command).__name__}")
+        self._require(Lifecycle.ACTIVE, what="write()")
+        self._cmd = np.asarray(command.dac_v, dtype=float)
+
+    def set_hydraulics(self, on: bool) -> None:
+        """Switch the hydraulic supply solenoid; off drops the valves and locks the joints."""
+        self._require(Lifecycle.INACTIVE, Lifecycle.ACTIVE, what="set_hydraulics()")
+        self._hydraulics_on = bool(on)
+
+    # ---------------------------------------------------------------- physics
+    def _substep(self, powered: bool, dt: float) -> None:
+        c, arm, js = self._client, self._arm, self._joints
+        states = pb.getJointStates(arm, js, physicsClientId=c)
+        v = np.array([s[1] for s in states])
+        if powered:
+            self._lock_q = None
+            self._spool = valve_opening(self._cmd, self._spool, dt, self.config.hydraulics)
+            tau = actuator_torque(self._spool, v, self._wmax, self._tmax, self._gain) - self._viscous * v
+            hold = np.where(np.abs(v) < self._friction.stick_speed_rad_s, self._stiction, self._coulomb)
+            pb.setJointMotorControlArray(
+                arm, js, pb.VELOCITY_CONTROL, targetVelocities=[0.0] * 6, forces=hold.tolist(), physicsClientId=c
+            )
+            pb.setJointMotorControlArray(arm, js, pb.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=c)
+        else:
+            # Valves centred, supply off: the pilot-operated check valves lock the joints where they are.
+            self._spool = np.zeros(6)
+            if self._lock_q is None:
+                self._lock_q = [s[0] for s in states]
+            pb.setJointMotorControlArray(
+                arm, js, pb.POSITION_CONTROL, targetPositions=self._lock_q, targetVelocities=[0.0] * 6,
+                forces=self._tmax.tolist(), physicsClientId=c,
+            )
+        self._prev_v = v
+        pb.stepSimulation(physicsClientId=c)
+
+    def _contacts(self) -> tuple[np.ndarray, tuple[tuple[np.ndarray, np.ndarray, float], ...]]:
+        """Contact forces on the payload: points (base frame) and forces acting on the plate."""
+        if self._fixture is None or self._payload_link is None:
+            return np.zeros(6), ()
+        pts = pb.getContactPoints(self._arm, self._fixture, self._payload_link, -1, physicsClientId=self._client)
+        return np.zeros(6), tuple(contact_forces_on_a(pts, self._arm, self._fixture))
+
+    def _sense(self) -> RobotState:
+        c = self._client
+        states = pb.getJointStates(self._arm, self._joints, physicsClientId=c)
+        q = np.array([s[0] for s in states])
+        v = np.array([s[1] for s in states])
+        a = (v - self._prev_v) / self.config.physics.time_step_s
+        kin = self._truth_kin
+        _, contacts = self._contacts()
+        # External wrench on joint 6 (which carries the payload), in its local frame.
+        kin.update(q)
+        o_m6 = kin.data.oMi[6]
+        f_world = pin.Force.Zero()
+        for point, force, _ in contacts:
+            f_world += pin.Force(force, np.cross(point, force))
+        fext = [pin.Force.Zero() for _ in range(kin.pin_model.njoints)]
+        fext[6] = o_m6.actInv(f_world)
+        tau = pin.rnea(kin.pin_model, kin.data, q, v, a, fext)
+        # Base sensor: the wrench the arm exerts on its base = -(wrench base -> link 1), at the base origin.
+        w_b = -kin.data.oMi[1].act(kin.data.f[1])
+        base = np.concatenate([w_b.linear, w_b.angular])
+        wrist = self._wrist_wrench(q, f_world)
+        reading = resolver_reading(q, tau, self.config.errors)
+        q_meas = quantize_resolver(reading, self.model.resolver_counts_per_rev)
+        rng = self._rng
+        self._last_truth = (q, v, tau, f_world, contacts, wrist)
+        return RobotState(
+            t_s=self._t if hasattr(self, "_t") else 0.0,
+            tick=self._tick,
+            q_rad=q_meas,
+            base_wrench=base + self.config.base_noise.sample(rng),
+            wrist_bridges_v=self._wrist.bridges(wrist, rng),
+            hydraulics_on=self._hydraulics_on,
+        )
+
+    def _wrist_wrench(self, q: np.ndarray, f_contact_world: pin.Force) -> np.ndarray:
+        """True wrench the payload exerts on the wrist sensor, sensor axes, about its origin (quasi-static)."""
+        kin = self._truth_kin
+        o_ms = kin.data.oMf[self._sensor_fid]
+        f = f_contact_world
+        if self._payload is not None:
+            o_mt = kin.data.oMf[self._tool_fid]
+            com = o_mt.act(np.asarray(self._payload.com_m))
+            grav = np.asarray(self.model.gravity_m_s2) * self._payload.mass_kg
+            f = f + pin.Force(grav, np.cross(com, grav))
+        w = o_ms.actInv(f)
+        return np.concatenate([w.linear, w.angular])
+
+    # ---------------------------------------------------------------- truth
+    def truth(self) -> SimTruth:
+        """Ground truth at the current tick, for evaluation and tests only."""
+        self._require(Lifecycle.INACTIVE, Lifecycle.ACTIVE, Lifecycle.ERROR, what="truth()")
+        q, v, tau, f_world, contacts, wrist = self._last_truth
+        kin = self._truth_kin
+        kin.update(q)
+        o_mt = kin.data.oMf[self._tool_fid]
+        tool = o_mt.homogeneous.copy()
+        plate_pose = None
+        rec = self.config.receptacle
+        if rec is not None and self._payload is not None and self._payload.name == "plate":
+            plate_in_tool = rec.plate.plate_in_tool()
+            plate_pose = np.linalg.inv(rec.pose_in_base()) @ tool @ plate_in_tool
+        w_tool = pin.SE3(np.eye(3), o_mt.translation).actInv(f_world)
+        return SimTruth(
+            t_s=self._t,
+            q_rad=q.copy(),
+            qdot_rad_s=v.copy(),
+            joint_torque_nm=np.asarray(tau).copy(),
+            tool_pose=tool,
+            plate_pose_in_receptacle=plate_pose,
+            contact_wrench_tool=np.concatenate([w_tool.linear, w_tool.angular]),
+            contact_points=contacts,
+            wrist_wrench=wrist.copy(),
+        )
+
+    def __enter__(self) -> "PybulletTestbed":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.shutdown()
+
+    def __del__(self) -> None:
+        if getattr(self, "_client", None) is not None:
+            try:
+                pb.disconnect(self._client)
+            except Exception:  # interpreter shutdown
+                pass
+
+
+def contact_forces_on_a(points: Any, body_a: int, body_b: int) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """(point on A, force on A, normal force) for each pybullet contact point of ``getContactPoints(A, B)``.
+
+    pybullet flips the normal with the query order but reports the friction
+    vectors as the force on the body created first, whatever the order
+    (checked in tests/sims/test_contacts.py), hence the sign.
+    """
+    friction_sign = 1.0 if body_a < body_b else -1.0
+    out = []
+    for p in points:
+        friction = np.asarray(p[11]) * p[10] + np.asarray(p[13]) * p[12]
+        force = np.asarray(p[7]) * p[9] + friction_sign * friction
+        out.append((np.asarray(p[5]), force, float(p[9])))
+    return out
+
+
+def _translation(xyz: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = xyz
+    return T
+
+
+def _static_boxes(client: int, boxes: tuple[Box, ...], pose: np.ndarray) -> int:
+    """One static multibody made of box primitives, placed at ``pose`` (4x4) in the world."""
+    quats = [pb.getQuaternionFromEuler(b.rpy_rad) for b in boxes]
+    shape = pb.createCollisionShapeArray(
+        shapeTypes=[pb.GEOM_BOX] * len(boxes),
+        halfExtents=[[s / 2 for s in b.size_m] for b in boxes],
+        collisionFramePositions=[list(b.xyz_m) for b in boxes],
+        collisionFrameOrientations=quats,
+        physicsClientId=client,
+    )
+    rot = pin.Quaternion(pose[:3, :3])
+    return pb.createMultiBody(
+        baseMass=0.0,
+        baseCollisionShapeIndex=shape,
+        basePosition=pose[:3, 3].tolist(),
+        baseOrientation=[rot.x, rot.y, rot.z, rot.w],
+        physicsClientId=client,
+    )
+
