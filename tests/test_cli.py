@@ -1,0 +1,46 @@
+"""The command line: JSON outputs against known answers, and bad input as exit code 2."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from autoinsert.cli import main
+
+CASE = json.loads((Path(__file__).parent / "data" / "titan2_fk_vectors.json").read_text())["cases"][1]
+
+
+def test_robot_fk_json_matches_the_vector(capsys):
+    assert main(["robot", "fk", *map(str, CASE["q_rad"]), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    np.testing.assert_allclose(out["tool_position_m"], CASE["tool_position_m"], atol=1e-9)
+    np.testing.assert_allclose(out["tool_rotation"], CASE["tool_rotation"], atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["robot", "fk", "0", "0", "0", "0", "0", "4"], "j6_wrist_roll: 229.183 deg is outside its limits"),
+        (["robot", "fk", "0", "0", "0", "0", "0"], "the following arguments are required"),
+        (["robot", "fk", "0", "0", "x", "0", "0", "0"], "'x' is not a number"),
+        (["robot", "fk", "0", "0", "0", "0", "0", "0", "--model", "/nonexistent.yaml"], "cannot read model file"),
+        (["robot", "fk", "0", "0", "0", "0", "0", "0", "--payload", "anvil"], "unknown payload 'anvil'"),
+        (["drop", "--clearance-mm", "-3"], "--clearance-mm must be between 0 and 50 mm"),
+    ],
+)
+def test_bad_input_exits_2_with_a_sentence(argv, message, capsys):
+    with pytest.raises(SystemExit) as exc:
+        raise SystemExit(main(argv))
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+
+
+def test_drop_reports_an_outcome(capsys):
+    assert main(["drop", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["outcome"] in {"seated", "hung", "not_seated"}
+    assert out["seated"] == (out["outcome"] == "seated")
+    assert out["sim_time_s"] > 5.0 and out["ticks"] == round(out["sim_time_s"] / 0.01)
+    assert 0 < out["peak_contact_force_n"] < 5000
