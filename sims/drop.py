@@ -12,7 +12,8 @@ behaves like the real one: with clearance ``c`` and long side ``L`` the plate
 only drops in when its yaw is below about ``c / L`` (1 mrad at 1 mm). If this
 does not hold, no insertion result from the arm simulation means anything.
 The world uses the testbed's settings (:class:`sims.testbed.PhysicsParams`):
-box primitives, friction 0.2 on both bodies, real gravity, 1 ms time step.
+box primitives, friction 0.2 between plate and fixture (Bullet multiplies the two
+bodies' coefficients, so each gets sqrt(0.2)), real gravity, 1 ms time step.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import pybullet as pb
 from autoinsert.fixture import PlateGeometry, ReceptacleGeometry, seat_check
 from autoinsert.robot.model import ModelError
 
-from .testbed import PhysicsParams, _static_boxes
+from .testbed import PhysicsParams, static_boxes
 
 __all__ = ["DropResult", "drop_plate", "GRAVITY_M_S2"]
 
@@ -130,9 +131,10 @@ def _build(receptacle: ReceptacleGeometry, start_in_r: np.ndarray, physics: Phys
         physicsClientId=c,
     )
     T_wr = receptacle.pose_in_base()
-    fixture = _static_boxes(c, receptacle.boxes_in_receptacle(), T_wr)
-    pb.changeDynamics(fixture, -1, lateralFriction=physics.friction, physicsClientId=c)
-    plate, inertial = _plate_body(c, receptacle.plate, T_wr @ start_in_r, physics.friction)
+    fixture = static_boxes(c, receptacle.boxes_in_receptacle(), T_wr)
+    mu_each = math.sqrt(physics.friction)  # Bullet's combined friction is the product of the two
+    pb.changeDynamics(fixture, -1, lateralFriction=mu_each, physicsClientId=c)
+    plate, inertial = _plate_body(c, receptacle.plate, T_wr @ start_in_r, mu_each)
     return _World(c, plate, fixture, receptacle, inertial, physics.time_step_s)
 
 

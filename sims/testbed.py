@@ -42,6 +42,7 @@ __all__ = [
     "PybulletTestbed",
     "payload_for",
     "contact_forces_on_a",
+    "static_boxes",
     "TESTBED_PAYLOADS",
 ]
 
@@ -224,7 +225,7 @@ class PybulletTestbed(LifecycleMachine):
         self._fixture = None
         rec = self.config.receptacle
         if rec is not None:
-            self._fixture = _static_boxes(c, rec.boxes_in_receptacle(), rec.pose_in_base())
+            self._fixture = static_boxes(c, rec.boxes_in_receptacle(), rec.pose_in_base())
             pb.changeDynamics(self._fixture, -1, lateralFriction=mu_each, physicsClientId=c)
         self._payload_link = names.get(PAYLOAD_LINK)
         self._tool_fid = self._truth_kin.frame_id("tool")
@@ -415,7 +416,7 @@ def _translation(xyz: np.ndarray) -> np.ndarray:
     return T
 
 
-def _static_boxes(client: int, boxes: tuple[Box, ...], pose: np.ndarray) -> int:
+def static_boxes(client: int, boxes: tuple[Box, ...], pose: np.ndarray) -> int:
     """One static multibody made of box primitives, placed at ``pose`` (4x4) in the world."""
     quats = [pb.getQuaternionFromEuler(b.rpy_rad) for b in boxes]
     shape = pb.createCollisionShapeArray(

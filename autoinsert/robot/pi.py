@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .interface import DAC_LIMIT_V, ValveCommand
+from .interface import DAC_LIMIT_V, RobotState, ValveCommand
 from .model import ModelError
 
 __all__ = ["PIGains", "JointPI"]
@@ -47,12 +47,14 @@ class JointPI:
         self._ki = np.asarray(self.gains.ki_v_per_rad_s)
         self.reset()
 
-    def reset(self) -> None:
+    def reset(self, state: RobotState | None = None) -> None:
         """Forget the integrator (a new motion from rest)."""
         self._integral_v = np.zeros(6)
 
-    def step(self, q_meas_rad: np.ndarray, q_des_rad: np.ndarray) -> ValveCommand:
-        e = np.asarray(q_des_rad) - np.asarray(q_meas_rad)
+    def step(self, state: RobotState | np.ndarray, q_des_rad: np.ndarray) -> ValveCommand:
+        """Voltages from the resolver error; ``state`` may be a RobotState or the measured angles."""
+        q_meas = state.q_rad if isinstance(state, RobotState) else state
+        e = np.asarray(q_des_rad) - np.asarray(q_meas)
         lim = self.gains.integral_limit_v
         self._integral_v = np.clip(self._integral_v + self._ki * e * self.period_s, -lim, lim)
         return ValveCommand.clipped(self._kp * e + self._integral_v)
