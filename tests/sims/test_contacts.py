@@ -10,7 +10,7 @@ from sims.testbed import contact_forces_on_a
 
 
 def _sliding_box(box_first: bool):
-    """A 10 kg box pushed along a floor at 400 N x, 100 N y; returns (client, box, floor)."""
+    """A 10 kg box pushed through its centre along a floor (40 N x, 10 N y); returns (client, box, floor)."""
     c = pb.connect(pb.DIRECT)
     pb.setGravity(0, 0, -9.81, physicsClientId=c)
     pb.setTimeStep(0.001, physicsClientId=c)
@@ -32,7 +32,8 @@ def _sliding_box(box_first: bool):
     for body in (b, f):
         pb.changeDynamics(body, -1, lateralFriction=math.sqrt(0.2), physicsClientId=c)
     for _ in range(300):
-        pb.applyExternalForce(b, -1, [400, 100, 0], [0, 0, 0.1], pb.WORLD_FRAME, physicsClientId=c)
+        centre = pb.getBasePositionAndOrientation(b, physicsClientId=c)[0]
+        pb.applyExternalForce(b, -1, [40, 10, 0], centre, pb.WORLD_FRAME, physicsClientId=c)
         pb.stepSimulation(physicsClientId=c)
     return c, b, f
 
