@@ -74,6 +74,122 @@ def _cmd_drop(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_theodolite(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from sims.theodolite import sample_configurations, theodolite_log
+
+    from .measurement_logs import write_pose_log
+
+    names = [n.strip() for n in args.payloads.split(",") if n.strip()]
+    if args.n < 1:
+        raise UserError(f"-n must be at least 1, got {args.n}")
+    from .robot.model import default_model
+
+    for n in names:
+        default_model().payload(n)
+    rng = np.random.default_rng(args.seed)
+    q = sample_configurations(args.n, rng)
+    payloads = [names[i % len(names)] for i in rng.permutation(args.n)]
+    log = theodolite_log(q, payloads, seed=args.seed)
+    write_pose_log(args.output, log)
+    print(f"wrote {args.n} simulated theodolite poses to {args.output}", file=sys.stderr)
+    return 0
+
+
+def _cmd_calibrate_gec(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .measurement_logs import read_pose_log
+    from .robot.gec import fit_gec
+    from .robot.model import default_model
+
+    model = default_model()
+    log = read_pose_log(args.log, model)
+    if log.split is not None:
+        fit_idx = np.array([i for i, s in enumerate(log.split) if s == "fit"], dtype=int)
+        hold_idx = np.array([i for i, s in enumerate(log.split) if s == "holdout"], dtype=int)
+    else:
+        n_hold = int(round(len(log) * args.holdout_fraction))
+        perm = np.random.default_rng(args.seed).permutation(len(log))
+        hold_idx, fit_idx = perm[:n_hold], perm[n_hold:]
+    gec = fit_gec(log.subset(fit_idx), args.order, holdout=log.subset(hold_idx) if len(hold_idx) else None, model=model)
+    gec.save(args.output)
+    r = gec.report
+    out = dict(r.__dict__, output=args.output)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"GEC order {r.order}: {r.n_fit} fit poses, {r.n_holdout} held out; rank {r.rank} of {r.n_parameters} "
+              f"parameters, condition number {r.condition_number:.3g}")
+        print(f"  fit RMS {r.rms_fit_before_m * 1e3:.2f} -> {r.rms_fit_after_m * 1e3:.2f} mm")
+        if r.rms_holdout_before_m is not None:
+            print(f"  held-out RMS {r.rms_holdout_before_m * 1e3:.2f} -> {r.rms_holdout_after_m * 1e3:.2f} mm "
+                  f"(max {r.max_holdout_after_m * 1e3:.2f} mm)")
+        print(f"  written to {args.output}")
+    return 0
+
+
+def _default_gec(order: int = 2):
+    """Calibrate the default testbed from a simulated 400-pose theodolite log (about a second)."""
+    import numpy as np
+
+    from sims.theodolite import sample_configurations, theodolite_log
+
+    from .robot.gec import fit_gec
+
+    rng = np.random.default_rng(2024)
+    q = sample_configurations(400, rng)
+    payloads = [("empty", "plate", "heavy")[i % 3] for i in range(400)]
+    log = theodolite_log(q, payloads, seed=2024)
+    return fit_gec(log.subset(np.arange(350)), order, holdout=log.subset(np.arange(350, 400)))
+
+
+def _cmd_robot_move(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from sims.testbed import PybulletTestbed, TestbedConfig
+
+    from .robot.cartesian import PositionLayer
+    from .robot.gec import GECModel
+    from .robot.ik import rpy_matrix
+
+    gec = None
+    if args.controller == "bsc+gec":
+        if args.gec:
+            gec = GECModel.load(args.gec)
+        else:
+            print("autoinsert: no --gec calibration given; calibrating on a simulated theodolite log first",
+                  file=sys.stderr)
+            gec = _default_gec()
+    target = np.eye(4)
+    target[:3, :3] = rpy_matrix(*np.radians([args.roll, args.pitch, args.yaw]))
+    target[:3, 3] = [args.x, args.y, args.z]
+    with PybulletTestbed(TestbedConfig(receptacle=None, payload=args.payload, seed=args.seed)) as tb:
+        tb.configure()
+        tb.activate()
+        layer = PositionLayer(tb, args.controller, gec=gec, payload=args.payload)
+        layer.start()
+        layer.check_target(target)  # refuse before any motion
+        state = layer.move(target, settle_s=args.settle_s)
+        true_pos = tb.truth().tool_pose[:3, 3]
+        believed = layer.tool_pose()[:3, 3]
+    out = {
+        "controller": args.controller,
+        "target_m": target[:3, 3].tolist(),
+        "believed_position_m": believed.tolist(),
+        "true_position_m": true_pos.tolist(),
+        "position_error_mm": float(np.linalg.norm(true_pos - target[:3, 3]) * 1e3),
+        "sim_time_s": state.t_s,
+    }
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"{args.controller}: tool at {np.round(true_pos, 4).tolist()} m (true), "
+              f"{out['position_error_mm']:.2f} mm from the target after {state.t_s:.2f} s")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="autoinsert", description=__doc__.splitlines()[0] if __doc__ else None)
     sub = p.add_subparsers(dest="command", required=True)
@@ -86,6 +202,35 @@ def build_parser() -> argparse.ArgumentParser:
     fk.add_argument("--model", default=None, help="model YAML (default: the embedded nominal model)")
     fk.add_argument("--payload", default=None, help="payload name (does not change the pose)")
     fk.set_defaults(func=_cmd_robot_fk)
+
+    move = rsub.add_parser("move", help="move the testbed's tool to a pose with the position layer")
+    for name, unit in (("x", "m"), ("y", "m"), ("z", "m"), ("roll", "deg"), ("pitch", "deg"), ("yaw", "deg")):
+        move.add_argument(name, type=_finite, help=f"target {name} [{unit}]")
+    move.add_argument("--controller", choices=("pi", "bsc", "bsc+gec"), default="bsc+gec")
+    move.add_argument("--gec", default=None, help="GEC calibration JSON (bsc+gec)")
+    move.add_argument("--payload", default="plate", help="payload carried (plate, empty, heavy)")
+    move.add_argument("--settle-s", type=_finite, default=2.0, help="dwell after the set-point arrives [s]")
+    move.add_argument("--seed", type=int, default=0)
+    move.add_argument("--json", action="store_true")
+    move.set_defaults(func=_cmd_robot_move)
+
+    cal = sub.add_parser("calibrate", help="identify calibrations from measurements")
+    csub = cal.add_subparsers(dest="calibrate_command", required=True)
+    gec = csub.add_parser("gec", help="fit the generalized error model to a pose log")
+    gec.add_argument("log", help="pose log CSV (docs/measurement_logs.md, section 1)")
+    gec.add_argument("--order", type=int, choices=(0, 1, 2), default=2, help="polynomial order of the errors")
+    gec.add_argument("-o", "--output", required=True, help="calibration JSON to write")
+    gec.add_argument("--holdout-fraction", type=_finite, default=0.125, help="share held out when no 'set' column")
+    gec.add_argument("--seed", type=int, default=0, help="seed of the held-out split")
+    gec.add_argument("--json", action="store_true")
+    gec.set_defaults(func=_cmd_calibrate_gec)
+
+    theo = sub.add_parser("theodolite", help="write a simulated theodolite pose log of the testbed arm")
+    theo.add_argument("-n", type=int, default=400, help="number of poses")
+    theo.add_argument("--payloads", default="empty,plate,heavy", help="comma-separated payload names")
+    theo.add_argument("--seed", type=int, default=0)
+    theo.add_argument("-o", "--output", required=True, help="pose log CSV to write")
+    theo.set_defaults(func=_cmd_theodolite)
 
     drop = sub.add_parser("drop", help="lower the plate into the receptacle under position control (pybullet)")
     drop.add_argument("--clearance-mm", type=_finite, default=1.0, help="total clearance per axis [mm]")

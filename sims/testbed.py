@@ -94,7 +94,7 @@ class TestbedConfig:
     payload: str | PayloadBody = "plate"
     receptacle: ReceptacleGeometry | None = field(default_factory=ReceptacleGeometry)
     q0_rad: tuple[float, ...] | None = None
-    errors: ArmErrors = field(default_factory=ArmErrors)
+    errors: ArmErrors = field(default_factory=ArmErrors.testbed_default)
     hydraulics: HydraulicParams = field(default_factory=HydraulicParams)
     friction: FrictionParams | None = None
     physics: PhysicsParams = field(default_factory=PhysicsParams)
@@ -354,6 +354,19 @@ class PybulletTestbed(LifecycleMachine):
         return np.concatenate([w.linear, w.angular])
 
     # ---------------------------------------------------------------- truth
+    def place(self, q_true_rad: np.ndarray) -> RobotState:
+        """Teleport the (inactive) arm to true joint angles, at rest; for building measurement sets.
+
+        A simulator-only operation (the theodolite experiment poses the arm and
+        waits): returns what the sensors read there.
+        """
+        self._require(Lifecycle.INACTIVE, what="place()")
+        q = check_joint_vector(self._true, np.asarray(q_true_rad, dtype=float))
+        self._reset_arm(q)
+        self._lock_q = None
+        self._prev_v = np.zeros(6)
+        return self._sense()
+
     def truth(self) -> SimTruth:
         """Ground truth at the current tick, for evaluation and tests only."""
         self._require(Lifecycle.INACTIVE, Lifecycle.ACTIVE, Lifecycle.ERROR, what="truth()")

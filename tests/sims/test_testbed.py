@@ -11,9 +11,12 @@ from autoinsert.robot.interface import Lifecycle, LifecycleError, RobotInterface
 from autoinsert.robot.pi import JointPI
 from sims.sensors import combination_matrix
 from sims.testbed import PybulletTestbed, TestbedConfig
+from sims.true_arm import ArmErrors
 
 
 def _testbed(**kw) -> PybulletTestbed:
+    """A configured testbed; a perfect arm unless ``errors`` is given, so known answers stay exact."""
+    kw.setdefault("errors", ArmErrors.none())
     tb = PybulletTestbed(TestbedConfig(**kw))
     tb.configure()
     return tb
@@ -179,3 +182,25 @@ def test_contact_force_under_a_position_held_arm_is_bounded_by_the_joint_torques
     tmax = np.array([j.max_torque_nm for j in tb.model.joints])
     assert np.all(np.abs(tau_contact) <= tmax + np.abs(tau_g) + tb._stiction + 1e-6)
     assert np.linalg.norm(tr.contact_wrench_tool[:3]) < 5000.0
+
+
+def test_hidden_errors_reach_the_resolvers_but_not_the_interface():
+    """The default testbed arm is imperfect: readings differ from the true angles by the hidden offsets."""
+    tb = _testbed(errors=ArmErrors.testbed_default(), noise=False, receptacle=None)
+    s = tb.read()
+    diff = tb.truth().q_rad - s.q_rad
+    assert np.max(np.abs(diff)) > np.radians(0.3)
+    assert not hasattr(s, "q_true") and set(vars(s)) == {
+        "t_s", "tick", "q_rad", "base_wrench", "wrist_bridges_v", "hydraulics_on", "faults"
+    }
+
+
+def test_place_teleports_only_an_inactive_arm():
+    tb = _testbed(receptacle=None)
+    q = np.radians([10, -30, 90, -40, 5, 20])
+    s = tb.place(q)
+    np.testing.assert_allclose(tb.truth().q_rad, q, atol=1e-12)
+    assert np.max(np.abs(s.q_rad - q)) <= math.pi / 4096 + 1e-12
+    tb.activate()
+    with pytest.raises(LifecycleError, match="place\\(\\) needs state inactive"):
+        tb.place(q)

@@ -1,0 +1,187 @@
+"""Pose and wrench measurement logs (docs/measurement_logs.md): reading, validation, writing.
+
+A pose log holds resolver angles, the payload name and the theodolite-measured
+tool position; a wrench log holds resolver angles, the payload and the zeroed
+wrist wrench. Both are a contract shared by the GEC calibration and the
+discrepancy workflow. Every problem is a :class:`LogError` whose message says
+which column, row or value is wrong.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from .robot.model import NominalModel
+
+__all__ = [
+    "LogError",
+    "PoseLog",
+    "WrenchLog",
+    "POSE_COLUMNS",
+    "WRENCH_COLUMNS",
+    "read_pose_log",
+    "read_wrench_log",
+    "write_pose_log",
+    "write_wrench_log",
+    "log_kind",
+]
+
+Q_COLUMNS = ("q1", "q2", "q3", "q4", "q5", "q6")
+POSE_COLUMNS = Q_COLUMNS + ("payload", "x", "y", "z")
+WRENCH_COLUMNS = Q_COLUMNS + ("payload", "fx", "fy", "fz", "tx", "ty", "tz")
+
+
+class LogError(ValueError):
+    """A measurement log is malformed; the message names the column, row or value."""
+
+
+@dataclass(frozen=True)
+class PoseLog:
+    """``q_rad`` (N,6) resolver angles, ``payloads`` (N) names, ``xyz_m`` (N,3) measured tool positions."""
+
+    q_rad: np.ndarray
+    payloads: tuple[str, ...]
+    xyz_m: np.ndarray
+    split: tuple[str, ...] | None = None  # the optional ``set`` column: "fit" / "holdout"
+
+    def __len__(self) -> int:
+        return len(self.payloads)
+
+    def subset(self, idx: np.ndarray) -> "PoseLog":
+        idx = np.asarray(idx)
+        split = tuple(self.split[i] for i in idx) if self.split else None
+        return PoseLog(self.q_rad[idx], tuple(self.payloads[i] for i in idx), self.xyz_m[idx], split)
+
+
+@dataclass(frozen=True)
+class WrenchLog:
+    """``q_rad`` (N,6), ``payloads`` (N), ``wrench`` (N,6) [fx fy fz tx ty tz] in the wrist-sensor frame."""
+
+    q_rad: np.ndarray
+    payloads: tuple[str, ...]
+    wrench: np.ndarray
+    split: tuple[str, ...] | None = None
+
+    def __len__(self) -> int:
+        return len(self.payloads)
+
+    def subset(self, idx: np.ndarray) -> "WrenchLog":
+        idx = np.asarray(idx)
+        split = tuple(self.split[i] for i in idx) if self.split else None
+        return WrenchLog(self.q_rad[idx], tuple(self.payloads[i] for i in idx), self.wrench[idx], split)
+
+
+def _rows(path: str | Path) -> tuple[list[str], list[list[str]]]:
+    p = Path(path)
+    try:
+        with p.open(newline="") as fh:
+            reader = csv.reader(fh)
+            header = next(reader, None)
+            rows = [r for r in reader if r and any(c.strip() for c in r)]
+    except OSError as exc:
+        raise LogError(f"cannot read log {str(p)!r}: {exc.strerror}") from None
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise LogError(f"{p}: not a CSV text file ({exc})") from None
+    if header is None:
+        raise LogError(f"{p}: the log is empty (no header line)")
+    return [h.strip() for h in header], rows
+
+
+def log_kind(header: Sequence[str]) -> str | None:
+    """``"pose"``, ``"wrench"`` or None, from which measurement columns the header has."""
+    cols = set(header)
+    if {"x", "y", "z"} <= cols:
+        return "pose"
+    if {"fx", "fy", "fz", "tx", "ty", "tz"} <= cols:
+        return "wrench"
+    return None
+
+
+def _parse(path: str | Path, required: Sequence[str], value_cols: Sequence[str], model: NominalModel,
+           kind: str, min_rows: int) -> tuple[np.ndarray, tuple[str, ...], np.ndarray, tuple[str, ...] | None]:
+    header, rows = _rows(path)
+    found = log_kind(header)
+    if found is not None and found != kind:
+        raise LogError(f"{path}: this is a {found} log (columns {', '.join(header)}), not a {kind} log")
+    missing = [c for c in required if c not in header]
+    if missing:
+        raise LogError(f"{path}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
+                       f"(a {kind} log needs {', '.join(required)})")
+    if len(rows) < min_rows:
+        raise LogError(f"{path}: {len(rows)} rows; at least {min_rows} are needed")
+    col = {h: i for i, h in enumerate(header)}
+    q = np.empty((len(rows), 6))
+    vals = np.empty((len(rows), len(value_cols)))
+    payloads = []
+    split = [] if "set" in col else None
+    for n, row in enumerate(rows, start=2):
+        if len(row) < len(header):
+            raise LogError(f"{path}: line {n} has {len(row)} fields, the header has {len(header)}")
+        for j, name in enumerate(Q_COLUMNS):
+            q[n - 2, j] = _number(path, n, name, row[col[name]])
+        for j, name in enumerate(value_cols):
+            vals[n - 2, j] = _number(path, n, name, row[col[name]])
+        name = row[col["payload"]].strip()
+        if name not in model.payloads:
+            raise LogError(f"{path}: line {n}: unknown payload {name!r}; known payloads: {', '.join(sorted(model.payloads))}")
+        payloads.append(name)
+        if split is not None:
+            s = row[col["set"]].strip()
+            if s not in ("fit", "holdout"):
+                raise LogError(f"{path}: line {n}: column set must be 'fit' or 'holdout', got {s!r}")
+            split.append(s)
+    return q, tuple(payloads), vals, tuple(split) if split is not None else None
+
+
+def _number(path: str | Path, line: int, name: str, text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise LogError(f"{path}: line {line}: column {name} is not a number ({text!r})") from None
+    if not math.isfinite(v):
+        raise LogError(f"{path}: line {line}: column {name} is {text.strip()} (NaN or infinite)")
+    return v
+
+
+def read_pose_log(path: str | Path, model: NominalModel, *, min_rows: int = 1) -> PoseLog:
+    """Read and validate a pose log; extra columns are ignored except ``set``."""
+    q, payloads, xyz, split = _parse(path, POSE_COLUMNS, ("x", "y", "z"), model, "pose", min_rows)
+    return PoseLog(q, payloads, xyz, split)
+
+
+def read_wrench_log(path: str | Path, model: NominalModel, *, min_rows: int = 1) -> WrenchLog:
+    """Read and validate a wrench log; extra columns are ignored except ``set``."""
+    q, payloads, w, split = _parse(path, WRENCH_COLUMNS, ("fx", "fy", "fz", "tx", "ty", "tz"), model, "wrench", min_rows)
+    return WrenchLog(q, payloads, w, split)
+
+
+def _write(path: str | Path, header: Sequence[str], rows: Iterable[Sequence[object]]) -> None:
+    with Path(path).open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        for r in rows:
+            w.writerow([f"{v:.10g}" if isinstance(v, float) else v for v in r])
+
+
+def write_pose_log(path: str | Path, log: PoseLog) -> None:
+    header = list(POSE_COLUMNS) + (["set"] if log.split else [])
+    rows = (
+        [*map(float, log.q_rad[i]), log.payloads[i], *map(float, log.xyz_m[i])] + ([log.split[i]] if log.split else [])
+        for i in range(len(log))
+    )
+    _write(path, header, rows)
+
+
+def write_wrench_log(path: str | Path, log: WrenchLog) -> None:
+    header = list(WRENCH_COLUMNS) + (["set"] if log.split else [])
+    rows = (
+        [*map(float, log.q_rad[i]), log.payloads[i], *map(float, log.wrench[i])] + ([log.split[i]] if log.split else [])
+        for i in range(len(log))
+    )
+    _write(path, header, rows)

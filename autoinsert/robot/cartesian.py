@@ -1,0 +1,228 @@
+"""The precise position layer: Cartesian tool-pose commands over the joint-level robot interface.
+
+Each 10 ms tick, :meth:`PositionLayer.tick` moves a slew-limited set-point
+towards the commanded tool pose, turns it into resolver targets (nominal
+inverse kinematics, or GEC-corrected angles), lets the joint controller (legacy
+PI or BSC) compute valve voltages, writes them and reads the next state.
+``tick()`` never blocks beyond the robot's own ``read()`` (the tick boundary).
+
+It also implements the :class:`CartesianArm` protocol, the seam the skills
+command (the kinematic simulator implements it too).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Protocol, runtime_checkable
+
+import numpy as np
+import pinocchio as pin
+
+from .gec import GECModel
+from .ik import IKError, solve_ik
+from .interface import RobotInterface, RobotState
+from .joint_control import JointController
+from .kinematics import JointLimitError, Kinematics
+from .model import ModelError, NominalModel, default_model
+from .pi import JointPI
+
+__all__ = [
+    "CartesianArm",
+    "ControllerName",
+    "CONTROLLERS",
+    "SlewLimits",
+    "TargetError",
+    "PositionLayer",
+    "make_controller",
+    "slew_step",
+]
+
+ControllerName = str
+CONTROLLERS = ("pi", "bsc", "bsc+gec")
+
+
+class TargetError(ValueError):
+    """A commanded pose is outside the workspace or the joint limits; refused before any motion."""
+
+
+@runtime_checkable
+class CartesianArm(Protocol):
+    """What the skills see: a tool that goes where it is told, and what the sensors say."""
+
+    @property
+    def period_s(self) -> float: ...
+
+    def tool_pose(self) -> np.ndarray:
+        """The layer's estimate of the real tool pose (4x4, base frame)."""
+        ...
+
+    def command(self, target: np.ndarray) -> None:
+        """Set the goal tool pose (4x4); reached at the slew limits over the coming ticks."""
+        ...
+
+    def hold(self) -> None:
+        """Stop: the goal becomes the current set-point."""
+        ...
+
+    def tick(self) -> RobotState: ...
+
+
+@dataclass(frozen=True)
+class SlewLimits:
+    """Set-point speed limits of the position layer."""
+
+    linear_m_s: float = 0.05
+    angular_rad_s: float = 0.10
+
+    def __post_init__(self) -> None:
+        for name in ("linear_m_s", "angular_rad_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ModelError(f"SlewLimits.{name}: must be a finite number > 0, got {v!r}")
+
+
+def slew_step(current: np.ndarray, goal: np.ndarray, max_linear_m: float, max_angle_rad: float) -> np.ndarray:
+    """Move the 4x4 ``current`` towards ``goal`` by at most the given translation and rotation."""
+    c = pin.SE3(current[:3, :3], current[:3, 3])
+    g = pin.SE3(goal[:3, :3], goal[:3, 3])
+    dp = g.translation - c.translation
+    dist = float(np.linalg.norm(dp))
+    rot = pin.log3(c.rotation.T @ g.rotation)
+    ang = float(np.linalg.norm(rot))
+    frac = 1.0
+    if dist > max_linear_m:
+        frac = min(frac, max_linear_m / dist)
+    if ang > max_angle_rad:
+        frac = min(frac, max_angle_rad / ang)
+    out = np.eye(4)
+    out[:3, 3] = c.translation + frac * dp
+    out[:3, :3] = c.rotation @ pin.exp3(frac * rot)
+    return out
+
+
+def make_controller(name: ControllerName, period_s: float, model: NominalModel) -> JointController:
+    """A joint controller by name; the error lists the known names."""
+    if name == "pi":
+        return JointPI(period_s=period_s)
+    if name in ("bsc", "bsc+gec"):
+        from .bsc import BaseSensorControl
+
+        return BaseSensorControl(model=model, period_s=period_s)
+    raise ModelError(f"unknown controller {name!r}; known controllers: {', '.join(CONTROLLERS)}")
+
+
+class PositionLayer:
+    """Cartesian control of the tool over a :class:`RobotInterface` (PI, BSC or BSC+GEC)."""
+
+    def __init__(
+        self,
+        robot: RobotInterface,
+        controller: ControllerName = "bsc+gec",
+        *,
+        gec: GECModel | None = None,
+        payload: str = "plate",
+        model: NominalModel | None = None,
+        slew: SlewLimits | None = None,
+    ) -> None:
+        self.model = model or default_model()
+        if controller == "bsc+gec" and gec is None:
+            raise ModelError("controller 'bsc+gec' needs a GEC calibration (autoinsert calibrate gec ...)")
+        self.robot = robot
+        self.controller_name = controller
+        self.controller = make_controller(controller, robot.period_s, self.model)
+        self.gec = gec if controller == "bsc+gec" else None
+        self.payload = payload
+        self.kin = Kinematics(self.model, payload)
+        self.slew = slew or SlewLimits()
+        self.state: RobotState | None = None
+        self._q_cmd: np.ndarray | None = None
+        self._set: np.ndarray | None = None
+        self._goal: np.ndarray | None = None
+        self._observers: list[Callable[[RobotState], None]] = []
+
+    @property
+    def period_s(self) -> float:
+        return self.robot.period_s
+
+    def start(self) -> RobotState:
+        """Read the current state, hold it: the set-point and goal start where the tool is."""
+        self.state = self.robot.read()
+        self.controller.reset(self.state)
+        self._q_cmd = self.state.q_rad.copy()
+        self._set = self.tool_pose()
+        self._goal = self._set.copy()
+        return self.state
+
+    # -- CartesianArm ----------------------------------------------------------------------
+    def tool_pose(self) -> np.ndarray:
+        """The tool pose the layer believes: nominal FK of the readings, plus the GEC position correction."""
+        assert self.state is not None, "call start() first"
+        pose = self.kin.frame_pose(self.state.q_rad)
+        T = np.eye(4)
+        T[:3, :3] = pose.rotation
+        T[:3, 3] = pose.position_m
+        if self.gec is not None:
+            T[:3, 3] += self.gec.predict_error(self.state.q_rad, self.payload)
+        return T
+
+    def joints_for(self, target: np.ndarray, seed: np.ndarray) -> np.ndarray:
+        """Resolver targets that put the (predicted real) tool at ``target``; raises TargetError."""
+        try:
+            if self.gec is not None:
+                return self.gec.corrected_joints(self.kin, target, seed, self.payload, iterations=2)
+            return solve_ik(self.kin, target, seed).q_rad
+        except (IKError, JointLimitError) as exc:
+            raise TargetError(f"target pose is out of reach: {exc}") from None
+
+    def check_target(self, target: np.ndarray) -> np.ndarray:
+        """Refuse a goal outside the workspace or limits before any motion; returns its joint angles."""
+        T = np.asarray(target, dtype=float)
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise TargetError("target pose must be a finite 4x4 matrix")
+        seed = self._q_cmd if self._q_cmd is not None else np.zeros(6)
+        return self.joints_for(T, seed)
+
+    def command(self, target: np.ndarray) -> None:
+        self.check_target(target)
+        self._goal = np.asarray(target, dtype=float).copy()
+
+    def hold(self) -> None:
+        self._goal = None if self._set is None else self._set.copy()
+
+    def at_goal(self, tol_m: float = 1e-6) -> bool:
+        """Has the set-point reached the goal (the arm may still be settling)?"""
+        assert self._set is not None and self._goal is not None
+        return bool(np.linalg.norm(self._set[:3, 3] - self._goal[:3, 3]) < tol_m
+                    and np.linalg.norm(pin.log3(self._set[:3, :3].T @ self._goal[:3, :3])) < 1e-6)
+
+    def tick(self) -> RobotState:
+        """One control period: advance the set-point, control, write, read."""
+        assert self.state is not None and self._set is not None and self._goal is not None, "call start() first"
+        dt = self.period_s
+        self._set = slew_step(self._set, self._goal, self.slew.linear_m_s * dt, self.slew.angular_rad_s * dt)
+        assert self._q_cmd is not None
+        if self.gec is not None:
+            # one fixed-point step per tick: the correction converges as the set-point moves slowly
+            aim = self._set.copy()
+            aim[:3, 3] -= self.gec.predict_error(self._q_cmd, self.payload)
+            self._q_cmd = solve_ik(self.kin, aim, self._q_cmd).q_rad
+        else:
+            self._q_cmd = solve_ik(self.kin, self._set, self._q_cmd).q_rad
+        self.robot.write(self.controller.step(self.state, self._q_cmd))
+        self.state = self.robot.read()
+        for obs in self._observers:
+            obs(self.state)
+        return self.state
+
+    def move(self, target: np.ndarray, settle_s: float = 2.0, timeout_s: float = 60.0) -> RobotState:
+        """Blocking convenience for scripts and the CLI: go to ``target``, then dwell ``settle_s``."""
+        self.command(target)
+        t = 0.0
+        while not self.at_goal() and t < timeout_s:
+            self.tick()
+            t += self.period_s
+        for _ in range(int(round(settle_s / self.period_s))):
+            self.tick()
+        assert self.state is not None
+        return self.state

@@ -1,0 +1,320 @@
+"""Geometric and Elastic Error Compensation (GEC), thesis eq. 3-8 to 3-11.
+
+Model
+-----
+Each joint frame (the six joint placements of the URDF) and the tool frame
+carry six small "generalized errors" (three translations, three rotations, in
+the frame's own axes). Each generalized error is a polynomial in that frame's
+joint angle ``q_k`` and its load ``g_k`` (eq. 3-10), where ``g_k`` [kNm] is the
+nominal holding torque of joint ``k`` with the logged payload: the task wrench
+as the joint feels it, which is what drives elastic errors.
+
+- order 0: ``1``
+- order 1: ``1, q_k, g_k``
+- order 2: ``1, q_k, g_k, q_k^2, q_k g_k, g_k^2``
+
+The tool-position error is linear in the coefficients (eq. 3-11): the
+position rows of pinocchio's frame kinematic regressor
+(``computeFrameKinematicRegressor``) times the features. Position-only
+measurements (theodolites) leave many coefficients unidentifiable, so the fit
+keeps a set of base parameters chosen by column-pivoted QR on the
+column-scaled regressor, reports its rank and condition number, and sets the
+others to zero.
+
+Compensation
+------------
+The identified model predicts where the real tool is for given resolver
+angles. To reach a desired point, the commanded angles are corrected by a
+fixed-point iteration on the nominal inverse kinematics until the *predicted
+real* tool point is on the target (thesis Figure 17).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+import scipy.linalg
+
+from ..measurement_logs import PoseLog
+from .ik import solve_ik
+from .kinematics import Kinematics
+from .model import NominalModel, default_model
+
+__all__ = [
+    "GECError",
+    "GECModel",
+    "FitReport",
+    "FEATURES",
+    "fit_gec",
+    "gec_features",
+    "gec_regressor",
+    "min_poses",
+    "structural_rank",
+    "CALIBRATION_FORMAT",
+]
+
+CALIBRATION_FORMAT = "autoinsert-gec"
+CALIBRATION_VERSION = 1
+FEATURES = {
+    0: ("1",),
+    1: ("1", "q", "g"),
+    2: ("1", "q", "g", "q^2", "q*g", "g^2"),
+}
+FRAMES = ("j1", "j2", "j3", "j4", "j5", "j6", "tool")
+COMPONENTS = ("dx", "dy", "dz", "rx", "ry", "rz")
+
+
+class GECError(ValueError):
+    """The calibration data cannot support the requested model (too few poses, rank-deficient, ...)."""
+
+
+def _model_hash(model: NominalModel) -> str:
+    src = repr([(j.name, j.origin_xyz_m, j.origin_rpy_rad, j.axis) for j in model.joints] + [model.frames])
+    return hashlib.sha256(src.encode()).hexdigest()[:16]
+
+
+def gec_features(q_rad: np.ndarray, g_knm: np.ndarray, order: int) -> np.ndarray:
+    """(7, F) feature values per frame for one pose; the tool frame uses joint 6's angle and load."""
+    qk = np.append(q_rad, q_rad[5])
+    gk = np.append(g_knm, g_knm[5])
+    one = np.ones(7)
+    cols = {"1": one, "q": qk, "g": gk, "q^2": qk**2, "q*g": qk * gk, "g^2": gk**2}
+    return np.stack([cols[f] for f in FEATURES[order]], axis=1)
+
+
+class _Regressor:
+    """Builds the 3 x P position regressor rows for poses, reusing pinocchio models per payload."""
+
+    def __init__(self, model: NominalModel) -> None:
+        self.model = model
+        self._kin: dict[str, Kinematics] = {}
+        self._geom = Kinematics(model)  # kinematics do not depend on the payload
+
+    def gravity_knm(self, q: np.ndarray, payload: str) -> np.ndarray:
+        if payload not in self._kin:
+            self._kin[payload] = Kinematics(self.model, payload)
+        return self._kin[payload].gravity_torque(q) / 1000.0
+
+    def position_and_rows(self, q: np.ndarray, payload: str, order: int) -> tuple[np.ndarray, np.ndarray]:
+        """Nominal tool position (3,) and the regressor rows (3, 7*6*F) at ``q``."""
+        k = self._geom
+        k.update(q)
+        fid = k.frame_id("tool")
+        reg = pin.computeFrameKinematicRegressor(k.pin_model, k.data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
+        tool = np.zeros((3, 6))
+        tool[:, :3] = k.data.oMf[fid].rotation  # tool-frame translation errors, in tool axes
+        base = np.concatenate([reg, tool], axis=1)  # (3, 42): frame-major, component-minor
+        feats = gec_features(q, self.gravity_knm(q, payload), order)  # (7, F)
+        rows = (base.reshape(3, 7, 6)[:, :, :, None] * feats[None, :, None, :]).reshape(3, -1)
+        return k.data.oMf[fid].translation.copy(), rows
+
+
+def gec_regressor(model: NominalModel, log: PoseLog, order: int) -> tuple[np.ndarray, np.ndarray]:
+    """Stacked residuals (3N,) measured - nominal, and the regressor (3N, P) of a pose log."""
+    r = _Regressor(model)
+    dx, phi = [], []
+    for q, payload, xyz in zip(log.q_rad, log.payloads, log.xyz_m):
+        p, rows = r.position_and_rows(q, payload, order)
+        dx.append(xyz - p)
+        phi.append(rows)
+    return np.concatenate(dx), np.concatenate(phi)
+
+
+def min_poses(order: int) -> int:
+    """A floor on the pose count: three equations per pose for the identifiable parameters."""
+    return {0: 12, 1: 30, 2: 60}[order]
+
+
+@dataclass(frozen=True)
+class FitReport:
+    """Fit statistics carried in the calibration file (RMS of 3-D position errors, metres)."""
+
+    order: int
+    n_fit: int
+    n_holdout: int
+    n_parameters: int
+    rank: int
+    condition_number: float
+    rms_fit_before_m: float
+    rms_fit_after_m: float
+    rms_holdout_before_m: float | None
+    rms_holdout_after_m: float | None
+    max_holdout_after_m: float | None
+
+
+@dataclass(frozen=True)
+class GECModel:
+    """An identified generalized-error model; predicts real tool positions and corrects commands."""
+
+    order: int
+    coefficients: np.ndarray  # (7*6*F,) frame-major, component, feature
+    report: FitReport
+    model: NominalModel = field(default_factory=default_model, compare=False)
+    created: str = ""
+
+    def predict_error(self, q_rad: np.ndarray, payload: str) -> np.ndarray:
+        """Predicted real-minus-nominal tool position [m] at resolver angles ``q_rad``."""
+        _, rows = self._regressor().position_and_rows(np.asarray(q_rad, dtype=float), payload, self.order)
+        return rows @ self.coefficients
+
+    def predict_position(self, q_rad: np.ndarray, payload: str) -> np.ndarray:
+        p, rows = self._regressor().position_and_rows(np.asarray(q_rad, dtype=float), payload, self.order)
+        return p + rows @ self.coefficients
+
+    def _regressor(self) -> _Regressor:
+        cache = self.__dict__.get("_reg_cache")
+        if cache is None:
+            cache = _Regressor(self.model)
+            object.__setattr__(self, "_reg_cache", cache)
+        return cache
+
+    def corrected_joints(self, kin: Kinematics, target: np.ndarray, q_seed_rad: np.ndarray, payload: str,
+                         iterations: int = 4) -> np.ndarray:
+        """Resolver angles whose *predicted real* tool pose has the target position (orientation nominal)."""
+        goal = np.asarray(target, dtype=float).copy()
+        q = solve_ik(kin, goal, q_seed_rad).q_rad
+        for _ in range(iterations):
+            aim = goal.copy()
+            aim[:3, 3] = goal[:3, 3] - self.predict_error(q, payload)
+            q = solve_ik(kin, aim, q).q_rad
+        return q
+
+    # -- persistence -------------------------------------------------------------------------
+    def to_json(self) -> dict[str, Any]:
+        feats = FEATURES[self.order]
+        coeffs = self.coefficients.reshape(7, 6, len(feats))
+        terms = [
+            {"frame": FRAMES[f], "error": COMPONENTS[c], "feature": feats[k], "value": float(coeffs[f, c, k])}
+            for f in range(7) for c in range(6) for k in range(len(feats)) if coeffs[f, c, k] != 0.0
+        ]
+        return {
+            "format": CALIBRATION_FORMAT,
+            "version": CALIBRATION_VERSION,
+            "created": self.created,
+            "nominal_model": self.model.name,
+            "nominal_model_hash": _model_hash(self.model),
+            "order": self.order,
+            "features": list(feats),
+            "fit": dict(self.report.__dict__),
+            "terms": terms,
+        }
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_json(), indent=1) + "\n")
+
+    @classmethod
+    def load(cls, path: str | Path, model: NominalModel | None = None) -> "GECModel":
+        model = model or default_model()
+        try:
+            raw = json.loads(Path(path).read_text())
+        except OSError as exc:
+            raise GECError(f"cannot read calibration {str(path)!r}: {exc.strerror}") from None
+        except json.JSONDecodeError as exc:
+            raise GECError(f"{path}: not JSON ({exc.msg} at line {exc.lineno})") from None
+        if not isinstance(raw, dict) or raw.get("format") != CALIBRATION_FORMAT:
+            raise GECError(f"{path}: not a GEC calibration file (format must be {CALIBRATION_FORMAT!r})")
+        if raw.get("version") != CALIBRATION_VERSION:
+            raise GECError(f"{path}: calibration version {raw.get('version')!r}; this program reads version {CALIBRATION_VERSION}")
+        if raw.get("nominal_model_hash") != _model_hash(model):
+            raise GECError(f"{path}: calibrated against a different nominal model than the one loaded")
+        order = int(raw["order"])
+        feats = FEATURES[order]
+        coeffs = np.zeros((7, 6, len(feats)))
+        for t in raw["terms"]:
+            coeffs[FRAMES.index(t["frame"]), COMPONENTS.index(t["error"]), feats.index(t["feature"])] = t["value"]
+        return cls(order, coeffs.ravel(), FitReport(**raw["fit"]), model, raw.get("created", ""))
+
+
+def structural_rank(model: NominalModel, order: int, payloads: tuple[str, ...], rank_tol: float = 1e-6) -> int:
+    """How many base parameters a rich position-only data set identifies: 240 random poses within
+    the joint limits with the given payloads. A log whose rank falls short is rank-deficient."""
+    rng = np.random.default_rng(12345)
+    lo, hi = np.array(model.lower_rad), np.array(model.upper_rad)
+    q = rng.uniform(lo, hi, size=(240, 6))
+    names = tuple(payloads[i % len(payloads)] for i in range(240))
+    probe = PoseLog(q, names, np.zeros((240, 3)))
+    _, phi = gec_regressor(model, probe, order)
+    return _base_columns(phi, rank_tol)[2]
+
+
+def _base_columns(phi: np.ndarray, rank_tol: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """Column scaling, pivoted-QR column order and numerical rank of a regressor."""
+    scale = np.linalg.norm(phi, axis=0)
+    usable = scale > 1e-12 * max(float(scale.max()), 1e-300)
+    phin = phi[:, usable] / scale[usable]
+    _, r, piv = scipy.linalg.qr(phin, mode="economic", pivoting=True)
+    diag = np.abs(np.diag(r))
+    rank = int(np.sum(diag > rank_tol * diag[0])) if diag.size else 0
+    return usable, piv, rank
+
+
+def _check_geometric_rank(model: NominalModel, log: PoseLog, rank_tol: float) -> None:
+    """Refuse a log that does not identify every geometric (order-0) base parameter.
+
+    The polynomial terms of higher orders are reduced to what the data
+    identify (the reported rank); the constant errors must all be identified.
+    """
+    _, phi0 = gec_regressor(model, log, 0)
+    rank = _base_columns(phi0, rank_tol)[2]
+    full = structural_rank(model, 0, tuple(sorted(set(log.payloads))), rank_tol)
+    if rank < full:
+        raise GECError(
+            f"rank-deficient fit: these {len(log)} poses identify {rank} of the {full} geometric base parameters; "
+            "measure poses that move every joint over a wide range"
+        )
+
+
+def _rms(residual: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum(residual.reshape(-1, 3) ** 2, axis=1))))
+
+
+def fit_gec(log: PoseLog, order: int, *, holdout: PoseLog | None = None, model: NominalModel | None = None,
+            rank_tol: float = 1e-4) -> GECModel:
+    """Identify the order-``order`` model from ``log``; validate on ``holdout`` when given."""
+    model = model or default_model()
+    if order not in FEATURES:
+        raise GECError(f"order must be 0, 1 or 2, got {order!r}")
+    if len(log) < min_poses(order):
+        raise GECError(f"{len(log)} poses are too few for an order-{order} model (at least {min_poses(order)})")
+    _check_geometric_rank(model, log, rank_tol)
+    dx, phi = gec_regressor(model, log, order)
+    usable, piv, rank = _base_columns(phi, rank_tol)
+    scale = np.linalg.norm(phi, axis=0)
+    phin = phi[:, usable] / scale[usable]
+    cols = piv[:rank]
+    sub = phin[:, cols]
+    sol, *_ = np.linalg.lstsq(sub, dx, rcond=None)
+    cond = float(np.linalg.cond(sub))
+    coef_u = np.zeros(phin.shape[1])
+    coef_u[cols] = sol
+    coef = np.zeros(phi.shape[1])
+    coef[np.flatnonzero(usable)] = coef_u / scale[usable]
+    if not np.all(np.isfinite(coef)) or cond > 1e10:
+        raise GECError(f"the fit is rank-deficient beyond repair (condition number {cond:.3g})")
+    before_h = after_h = max_h = None
+    if holdout is not None and len(holdout):
+        dxh, phih = gec_regressor(model, holdout, order)
+        before_h, after_h = _rms(dxh), _rms(dxh - phih @ coef)
+        max_h = float(np.max(np.linalg.norm((dxh - phih @ coef).reshape(-1, 3), axis=1)))
+    report = FitReport(
+        order=order,
+        n_fit=len(log),
+        n_holdout=len(holdout) if holdout is not None else 0,
+        n_parameters=int(phi.shape[1]),
+        rank=rank,
+        condition_number=cond,
+        rms_fit_before_m=_rms(dx),
+        rms_fit_after_m=_rms(dx - phi @ coef),
+        rms_holdout_before_m=before_h,
+        rms_holdout_after_m=after_h,
+        max_holdout_after_m=max_h,
+    )
+    created = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    return GECModel(order, coef, report, model, created)

@@ -1,0 +1,59 @@
+"""The simulated theodolite experiment: pose the true arm, read the resolvers, measure the tool point.
+
+Thesis 3.3.2: a pair of optical theodolites triangulate the tool point to
+0.29 mm (30 arc-seconds as placed); they see no orientation. Here the testbed
+arm (with its hidden errors) is posed at each configuration and held; the log
+row holds what the resolvers read and where the tool truly is, plus Gaussian
+theodolite noise. The format is the pose log of docs/measurement_logs.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Sequence
+
+import numpy as np
+
+from autoinsert.measurement_logs import PoseLog
+from autoinsert.robot.model import NominalModel, default_model
+
+from .testbed import PybulletTestbed, TestbedConfig
+
+__all__ = ["MEASUREMENT_RANGE_DEG", "sample_configurations", "theodolite_log"]
+
+# Joint ranges of the measured poses: the arm's working region in front of the base.
+MEASUREMENT_RANGE_DEG = ((-60, 60), (-60, 20), (40, 130), (-85, 60), (-60, 60), (-90, 90))
+
+
+def sample_configurations(n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` joint configurations [rad] drawn uniformly within :data:`MEASUREMENT_RANGE_DEG`."""
+    lo, hi = np.radians(np.array(MEASUREMENT_RANGE_DEG)).T
+    return rng.uniform(lo, hi, size=(n, 6))
+
+
+def theodolite_log(
+    q_true_rad: np.ndarray,
+    payloads: Sequence[str],
+    *,
+    config: TestbedConfig | None = None,
+    seed: int = 0,
+    model: NominalModel | None = None,
+) -> PoseLog:
+    """Measure the true arm at each configuration with its payload; rows in the given order."""
+    model = model or default_model()
+    base = config or TestbedConfig(model=model)
+    rng = np.random.default_rng(seed)
+    sigma = model.theodolite_stddev_m
+    q_read = np.empty((len(payloads), 6))
+    xyz = np.empty((len(payloads), 3))
+    for name in sorted(set(payloads)):
+        idx = [i for i, p in enumerate(payloads) if p == name]
+        cfg = replace(base, payload=name, receptacle=None, seed=int(rng.integers(1 << 31)))
+        with PybulletTestbed(cfg) as tb:
+            tb.configure()
+            for i in idx:
+                state = tb.place(q_true_rad[i])
+                q_read[i] = state.q_rad
+                xyz[i] = tb.truth().tool_pose[:3, 3]
+    xyz += rng.normal(0.0, sigma, xyz.shape)
+    return PoseLog(q_read, tuple(payloads), xyz)
