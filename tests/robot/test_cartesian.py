@@ -1,0 +1,77 @@
+"""The position layer: slew limiting, refusal before motion, tracking on the testbed."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from autoinsert.robot import ModelError
+from autoinsert.robot.cartesian import CartesianArm, PositionLayer, SlewLimits, TargetError, make_controller, slew_step
+from autoinsert.robot.ik import rpy_matrix
+from sims.testbed import PybulletTestbed, TestbedConfig
+
+
+def _pose(xyz, rpy_deg=(0, 0, 0)):
+    T = np.eye(4)
+    T[:3, :3] = rpy_matrix(*np.radians(rpy_deg))
+    T[:3, 3] = xyz
+    return T
+
+
+def test_slew_step_respects_both_limits_and_arrives():
+    a, b = _pose([0, 0, 0]), _pose([0.3, -0.4, 0.0], (0, 0, 30))
+    step = slew_step(a, b, 0.01, 0.02)
+    assert np.linalg.norm(step[:3, 3]) <= 0.01 + 1e-12
+    assert np.linalg.norm(pin.log3(step[:3, :3])) <= 0.02 + 1e-12
+    # translation and rotation advance by the same fraction: a straight line in SE(3) set-point space
+    frac = np.linalg.norm(step[:3, 3]) / 0.5
+    assert np.linalg.norm(pin.log3(step[:3, :3])) == pytest.approx(frac * np.radians(30), rel=1e-9)
+    T = a
+    for _ in range(100):
+        T = slew_step(T, b, 0.01, 0.02)
+    np.testing.assert_allclose(T, b, atol=1e-12)
+
+
+def test_slew_limits_and_controller_names_are_validated():
+    with pytest.raises(ModelError, match="SlewLimits.linear_m_s: must be a finite number > 0, got -1"):
+        SlewLimits(linear_m_s=-1)
+    with pytest.raises(ModelError, match="unknown controller 'pid'; known controllers: pi, bsc, bsc\\+gec"):
+        make_controller("pid", 0.01, None)
+
+
+@pytest.fixture()
+def layer():
+    tb = PybulletTestbed(TestbedConfig(receptacle=None))
+    tb.configure()
+    tb.activate()
+    pl = PositionLayer(tb, "pi", payload="plate")
+    pl.start()
+    yield pl
+    tb.shutdown()
+
+
+def test_layer_is_a_cartesian_arm(layer):
+    assert isinstance(layer, CartesianArm)
+
+
+def test_unreachable_target_is_refused_before_any_motion(layer):
+    tick = layer.state.tick
+    with pytest.raises(TargetError, match="out of reach"):
+        layer.command(_pose([3.0, 0.0, 0.0]))
+    with pytest.raises(TargetError, match="finite 4x4"):
+        layer.command(np.full((4, 4), np.nan))
+    assert layer.state.tick == tick
+
+
+def test_pi_layer_tracks_its_belief(layer):
+    target = _pose([1.30, 0.10, 0.10])
+    layer.move(target, settle_s=2.0)
+    believed = layer.tool_pose()[:3, 3]
+    assert np.linalg.norm(believed - target[:3, 3]) < 0.015  # within the PI friction band
+    true = layer.robot.truth().tool_pose[:3, 3]
+    assert np.linalg.norm(true - target[:3, 3]) > 0.015  # uncorrected: the hidden errors show
+
+
+def test_bsc_gec_needs_a_calibration():
+    tb = PybulletTestbed(TestbedConfig(receptacle=None))
+    with pytest.raises(ModelError, match="needs a GEC calibration"):
+        PositionLayer(tb, "bsc+gec")
