@@ -145,6 +145,7 @@ class PybulletTestbed(LifecycleMachine):
         self._hydraulics_on = True
         self._tick = 0
         self._substeps = int(round(self.period_s / self.config.physics.time_step_s))
+        self._zeros = [0.0] * 6
 
     # ---------------------------------------------------------------- lifecycle
     def _on_configure(self) -> None:
@@ -277,23 +278,23 @@ class PybulletTestbed(LifecycleMachine):
     def _substep(self, powered: bool, dt: float) -> None:
         c, arm, js = self._client, self._arm, self._joints
         states = pb.getJointStates(arm, js, physicsClientId=c)
-        v = np.array([s[1] for s in states])
+        v = np.fromiter((st[1] for st in states), float, 6)
         if powered:
             self._lock_q = None
             self._spool = valve_opening(self._cmd, self._spool, dt, self.config.hydraulics)
             tau = actuator_torque(self._spool, v, self._wmax, self._tmax, self._gain) - self._viscous * v
             hold = np.where(np.abs(v) < self._friction.stick_speed_rad_s, self._stiction, self._coulomb)
             pb.setJointMotorControlArray(
-                arm, js, pb.VELOCITY_CONTROL, targetVelocities=[0.0] * 6, forces=hold.tolist(), physicsClientId=c
+                arm, js, pb.VELOCITY_CONTROL, targetVelocities=self._zeros, forces=hold.tolist(), physicsClientId=c
             )
             pb.setJointMotorControlArray(arm, js, pb.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=c)
         else:
             # Valves centred, supply off: the pilot-operated check valves lock the joints where they are.
             self._spool = np.zeros(6)
             if self._lock_q is None:
-                self._lock_q = [s[0] for s in states]
+                self._lock_q = [st[0] for st in states]
             pb.setJointMotorControlArray(
-                arm, js, pb.POSITION_CONTROL, targetPositions=self._lock_q, targetVelocities=[0.0] * 6,
+                arm, js, pb.POSITION_CONTROL, targetPositions=self._lock_q, targetVelocities=self._zeros,
                 forces=self._tmax.tolist(), physicsClientId=c,
             )
         self._prev_v = v
@@ -319,7 +320,7 @@ class PybulletTestbed(LifecycleMachine):
         o_m6 = kin.data.oMi[6]
         f_world = pin.Force.Zero()
         for point, force, _ in contacts:
-            f_world += pin.Force(force, np.cross(point, force))
+            f_world += pin.Force(force, _cross(point, force))
         fext = [pin.Force.Zero() for _ in range(kin.pin_model.njoints)]
         fext[6] = o_m6.actInv(f_world)
         tau = pin.rnea(kin.pin_model, kin.data, q, v, a, fext)
@@ -349,7 +350,7 @@ class PybulletTestbed(LifecycleMachine):
             o_mt = kin.data.oMf[self._tool_fid]
             com = o_mt.act(np.asarray(self._payload.com_m))
             grav = np.asarray(self.model.gravity_m_s2) * self._payload.mass_kg
-            f = f + pin.Force(grav, np.cross(com, grav))
+            f = f + pin.Force(grav, _cross(com, grav))
         w = o_ms.actInv(f)
         return np.concatenate([w.linear, w.angular])
 
@@ -421,6 +422,11 @@ def contact_forces_on_a(points: Any, body_a: int, body_b: int) -> list[tuple[np.
         force = np.asarray(p[7]) * p[9] + friction_sign * friction
         out.append((np.asarray(p[5]), force, float(p[9])))
     return out
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """3-vector cross product (np.cross costs tens of microseconds on 3-vectors, once a tick matters)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 def _translation(xyz: np.ndarray) -> np.ndarray:
