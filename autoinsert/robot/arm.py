@@ -1,0 +1,60 @@
+"""The Cartesian-arm seam the skills command: the position layer with its wrist sensor, or the kinematic sim.
+
+Each :meth:`CartesianArm.tick` is one 10 ms control period and returns an
+:class:`ArmSample`: where the arm believes its tool is and the contact wrench
+the wrist sensor measured (zeroed and gravity-compensated, one reading, with
+its per-reading noise). Nothing above this seam knows which backend it has.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+__all__ = ["ArmSample", "CartesianArm"]
+
+
+@dataclass(frozen=True)
+class ArmSample:
+    """One tick as the skills see it.
+
+    - ``tool_pose``: the arm's estimate of the tool pose (4x4, base frame).
+    - ``wrench_tool``: contact wrench on the plate [Fx Fy Fz Mx My Mz] (N, Nm) in tool
+      axes about the tool origin, one reading (not averaged).
+    - ``wrench_std``: per-reading standard deviation of each channel (same units).
+    """
+
+    t_s: float
+    tick: int
+    tool_pose: np.ndarray
+    wrench_tool: np.ndarray
+    wrench_std: np.ndarray
+    faults: tuple[str, ...] = field(default_factory=tuple)
+
+
+@runtime_checkable
+class CartesianArm(Protocol):
+    @property
+    def period_s(self) -> float: ...
+
+    def start(self) -> ArmSample:
+        """Begin: read the sensors, hold the current pose."""
+        ...
+
+    def command(self, target: np.ndarray) -> None:
+        """Set the goal tool pose (4x4, base frame); refused (TargetError) if out of reach."""
+        ...
+
+    def hold(self) -> None:
+        """Stop where the set-point is now."""
+        ...
+
+    def at_goal(self) -> bool:
+        """Has the set-point reached the goal?"""
+        ...
+
+    def tick(self) -> ArmSample:
+        """One control period."""
+        ...
