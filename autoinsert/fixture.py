@@ -18,7 +18,7 @@ Frames
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -31,9 +31,26 @@ __all__ = [
     "SeatCheck",
     "seat_check",
     "box_inertia",
+    "misalignment_pose",
 ]
 
 INCH = 0.0254
+
+
+def misalignment_pose(misalign: tuple[float, ...]) -> np.ndarray:
+    """4x4 of a misalignment (dx, dy, dz [m], droll, dpitch, dyaw [rad]); rotation Rz Ry Rx."""
+    if len(misalign) != 6 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in misalign):
+        raise ModelError(f"misalignment: expected 6 finite values (dx dy dz droll dpitch dyaw), got {misalign!r}")
+    r, p, y = misalign[3:]
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    T = np.eye(4)
+    T[:3, :3] = [
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ]
+    T[:3, 3] = misalign[:3]
+    return T
 
 
 def box_inertia(mass_kg: float, size_m: tuple[float, float, float]) -> np.ndarray:
@@ -161,6 +178,7 @@ class ReceptacleGeometry:
     adjust_gap_m: float = 0.010
     stand_height_m: float = 0.60
     friction: float = 0.2
+    misalign: tuple[float, ...] = (0.0,) * 6  # where the receptacle truly is vs. the nominal placement (m, rad)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.clearance_m) and self.clearance_m > -0.005):
@@ -169,6 +187,7 @@ class ReceptacleGeometry:
             raise ModelError(f"ReceptacleGeometry.centre_in_base_m: expected 3 finite numbers, got {self.centre_in_base_m!r}")
         if not (0 <= self.friction <= 2):
             raise ModelError(f"ReceptacleGeometry.friction: expected 0..2, got {self.friction!r}")
+        misalignment_pose(self.misalign)  # validates
 
     @property
     def opening_m(self) -> tuple[float, float]:
@@ -176,12 +195,16 @@ class ReceptacleGeometry:
         return (self.plate.width_m + self.clearance_m, self.plate.length_m + self.clearance_m)
 
     def pose_in_base(self) -> np.ndarray:
-        """4x4 pose of R in the base frame."""
+        """4x4 pose of R in the base frame: the nominal placement, then the misalignment."""
         c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
         T = np.eye(4)
         T[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
         T[:3, 3] = self.centre_in_base_m
-        return T
+        return T @ misalignment_pose(self.misalign)
+
+    def nominal(self) -> "ReceptacleGeometry":
+        """The same receptacle where the planner is told it is (no misalignment)."""
+        return replace(self, misalign=(0.0,) * 6)
 
     def boxes_in_receptacle(self) -> tuple[Box, ...]:
         """Static collision boxes in R: base plate, stand, the four boundary rails, two outer rails."""

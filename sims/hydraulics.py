@@ -85,14 +85,22 @@ def default_hydraulics() -> HydraulicParams:
 
 
 def default_friction(model: NominalModel) -> FrictionParams:
-    """Friction as fractions of each joint's torque rating (vane actuators: high seal friction).
+    """Friction as fractions of each joint's torque rating (hydraulic actuators: high seal friction).
 
-    Stiction 6 %, Coulomb 4 % of the rated torque, viscous 2 % of it per rad/s.
-    The stiction level is what gives the legacy PI its poor repeatability
-    (benchmarks/accuracy.py measures it).
+    Stiction 30 %, Coulomb 22.5 % of the rated torque, viscous 2 % of it per
+    rad/s. The levels are the ones measured on this very arm: "the joint
+    friction of the Schilling Titan II manipulator can reach 30 % of the
+    nominal actuator torque", with "a 25 % drop between the static friction
+    torque and the minimum torque" (Lischinsky, Canudas-de-Wit and Morel,
+    Friction compensation for an industrial hydraulic robot, IEEE Control
+    Systems 19(1), 1999). The tight seals that keep the high-pressure actuators
+    from leaking cause it. This friction is what leaves the legacy PI with the
+    thesis' poor repeatability, about 14 mm RMS (about 1.7 mm without it); the
+    Base Sensor Control cascade brings it to the resolver limit
+    (benchmarks/repeatability.py measures both).
     """
     tmax = np.array([j.max_torque_nm for j in model.joints])
-    return FrictionParams(tuple(0.06 * tmax), tuple(0.04 * tmax), tuple(0.02 * tmax))
+    return FrictionParams(tuple(0.30 * tmax), tuple(0.225 * tmax), tuple(0.02 * tmax))
 
 
 def valve_opening(dac_v: np.ndarray, spool: np.ndarray, dt_s: float, params: HydraulicParams) -> np.ndarray:

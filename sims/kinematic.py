@@ -9,8 +9,8 @@
   the contact points and normals; the simulated contact force is the sum of
   the contact normals scaled to a constant magnitude, plus friction mu = 0.2
   opposing the motion, plus thesis Table 2 Gaussian noise.
-- The true receptacle sits displaced from where the planner is told it is by
-  the trial's random initial misalignment (displacement and rotation).
+- The true receptacle (``ReceptacleGeometry.misalign``) sits displaced from
+  where the planner is told it is by the trial's random initial misalignment.
 
 The arm's belief of its tool pose is the commanded pose itself (perfect
 tracking); the misalignment is what the planner does not know.
@@ -32,35 +32,23 @@ from autoinsert.robot.ik import rpy_matrix
 from autoinsert.robot.model import ModelError, default_model
 from autoinsert.robot.urdf import Box
 
-__all__ = ["KinematicConfig", "KinematicSim", "misalignment_pose", "Contact"]
-
-
-def misalignment_pose(misalign: tuple[float, ...]) -> np.ndarray:
-    """4x4 of a misalignment (dx, dy, dz [m], droll, dpitch, dyaw [rad])."""
-    if len(misalign) != 6 or not all(math.isfinite(v) for v in misalign):
-        raise ModelError(f"misalignment: expected 6 finite values (dx dy dz droll dpitch dyaw), got {misalign!r}")
-    T = np.eye(4)
-    T[:3, :3] = rpy_matrix(*misalign[3:])
-    T[:3, 3] = misalign[:3]
-    return T
+__all__ = ["KinematicConfig", "KinematicSim", "Contact"]
 
 
 @dataclass(frozen=True)
 class KinematicConfig:
     """The kinematic backend's settings."""
 
-    receptacle: ReceptacleGeometry = field(default_factory=ReceptacleGeometry)
-    misalign: tuple[float, ...] = (0.0,) * 6  # true receptacle vs. the planner's, (m, rad)
+    receptacle: ReceptacleGeometry = field(default_factory=ReceptacleGeometry)  # the TRUE one (with misalign)
     force_n: float = 50.0  # constant contact-force magnitude (thesis' simulation)
     friction: float = 0.2
-    max_penetration_m: float = 0.0003
+    max_penetration_m: float = 0.0001
     noise: bool = True
     seed: int = 0
     slew: SlewLimits = field(default_factory=SlewLimits)
     period_s: float = 0.01
 
     def __post_init__(self) -> None:
-        misalignment_pose(self.misalign)
         if not (self.force_n > 0 and math.isfinite(self.force_n)):
             raise ModelError(f"KinematicConfig.force_n: must be > 0, got {self.force_n!r}")
         if not (0 <= self.friction <= 2):
@@ -98,7 +86,7 @@ class KinematicSim:
         self._rng = np.random.default_rng(self.config.seed)
         self._std = np.asarray(default_model().wrist_noise.stddev)
         self._bias = np.asarray(default_model().wrist_noise.mean)
-        self.true_receptacle_pose = rec.pose_in_base() @ misalignment_pose(self.config.misalign)
+        self.true_receptacle_pose = rec.pose_in_base()
         self._plate_in_tool = rec.plate.plate_in_tool()
         self._plate_objs = _objects(rec.plate.boxes_in_plate())
         self._fixture_objs = _objects(rec.boxes_in_receptacle())
@@ -113,7 +101,7 @@ class KinematicSim:
         self._plate_T = np.array([T for _, _, T in self._plate_objs])
         self._req = fcl.CollisionRequest(enable_contact=True, num_max_contacts=16)
         if start_pose is None:
-            start_pose = hover_pose(rec)
+            start_pose = hover_pose(rec.nominal())
         self._tool = np.asarray(start_pose, dtype=float).copy()
         self._set = self._tool.copy()
         self._goal = self._tool.copy()
@@ -184,11 +172,18 @@ class KinematicSim:
 
     # ---------------------------------------------------------------- motion
     def _move_towards(self, current: np.ndarray, target: np.ndarray) -> np.ndarray:
-        """Where the plate gets when told to go from ``current`` to ``target`` without sinking in."""
+        """Where the plate gets when told to go from ``current`` to ``target`` without sinking in.
+
+        The largest fraction of the whole step (translation and rotation) that
+        does not penetrate is taken; the rest of the *translation* may then slide
+        along the touched surfaces. A blocked rotation stays blocked: the plate
+        is never pushed aside to make room for it.
+        """
         tol = self.config.max_penetration_m
         if self._depth(target) <= tol:
             return target
-        if self._contacts:  # resting on something already: slide along it first
+        turning = float(np.linalg.norm(pin.log3(current[:3, :3].T @ target[:3, :3]))) > 1e-12
+        if self._contacts and not turning:  # resting on something already: slide along it
             slide = _without_normal_motion(current, target, [c.normal for c in self._contacts])
             if self._depth(slide) <= tol:
                 return slide
@@ -200,7 +195,10 @@ class KinematicSim:
             else:
                 hi = mid
         reached = _interp(current, target, lo)
-        slide = _without_normal_motion(reached, target, [c.normal for c in self.contacts_at(_interp(current, target, hi))])
+        rest = reached.copy()
+        rest[:3, 3] = target[:3, 3]  # the translation still to go, at the rotation reached
+        normals = [c.normal for c in self.contacts_at(_interp(current, target, hi))]
+        slide = _without_normal_motion(reached, rest, normals)
         return slide if self._depth(slide) <= tol else reached
 
     def _sample(self) -> ArmSample:

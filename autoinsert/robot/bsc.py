@@ -26,9 +26,25 @@ torque error stays and the inner integrator drives the valve through the
 stiction until the joint moves: the torque loop regulates the torque that
 reaches the links, whatever the friction, and the arm settles where the
 position error is nulled rather than wherever the friction happened to catch
-it. The method is model-free: it uses only the nominal kinematics (joint axes
-and origins), the base wrench and the resolver angles; no friction, mass or
-actuator model.
+it. Once a joint reads the count nearest its target its integrators hold
+(``BSCGains.hold_band_rad``), so the valve is not walked back through the
+stiction into a stick-slip hunt. The method is model-free: it uses only the
+nominal kinematics (joint axes and origins), the base wrench and the
+resolver angles; no friction, mass or actuator model.
+
+What the testbed shows (``benchmarks/repeatability.py``): the cascade brings
+the joints to their target counts, at the resolver limit, where the legacy PI
+is left several counts away in its stiction. In the simulator the estimate
+itself contributes little to that: the valve-driven actuator is close to a
+velocity source (its pressure-flow damping dwarfs the link inertia, a time
+constant of about 10 ms), so the torque a joint transmits, all the base
+sensor can see, changes only with gravity and brief accelerations, and the
+benchmark's ``--ablation`` (the same cascade with ``estimate_weight`` zero)
+scatters about as little. The improvement comes from the loop: a stiff,
+integrating drive of the valve through the stiction plus the in-position
+hold. The simulator has no oil compliance or structural resonance, which on
+the real arm bound a position loop's gain, so a stiffly retuned plain PI
+would do about as well here.
 """
 
 from __future__ import annotations
@@ -41,7 +57,7 @@ import pinocchio as pin
 
 from .interface import DAC_LIMIT_V, RobotState, ValveCommand
 from .kinematics import Kinematics
-from .model import ModelError
+from .model import ModelError, NominalModel
 
 __all__ = [
     "BSCGains",
@@ -68,23 +84,40 @@ def joint_torques_from_base_wrench(wrench: np.ndarray, origins_m: np.ndarray, ax
     a = np.atleast_2d(np.asarray(axes, dtype=float))
     if o.shape != a.shape or o.shape[1] != 3:
         raise ValueError(f"origins_m and axes: expected matching n x 3 arrays, got {o.shape} and {a.shape}")
-    moment_at_o = w[3:] - np.cross(o, w[:3])  # M about o_i = M - o_i x F
-    return -np.einsum("ij,ij->i", a, moment_at_o)
+    f = w[:3]
+    o_x_f = np.column_stack((o[:, 1] * f[2] - o[:, 2] * f[1], o[:, 2] * f[0] - o[:, 0] * f[2], o[:, 0] * f[1] - o[:, 1] * f[0]))
+    moment_at_o = w[3:] - o_x_f  # the moment about o_i: M - o_i x F
+    return -np.sum(a * moment_at_o, axis=1)
 
 
 def joint_axes_and_origins(kin: Kinematics, q_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Origins [m] and unit axes of the six joints in base axes at ``q_rad`` (nominal pinocchio FK).
 
-    The axis of joint ``i`` is the angular part of its column of the world
-    Jacobian; its origin the translation of its placement ``oMi``.
+    The origin of joint ``i`` is the translation of its placement ``oMi``, its
+    axis the model's joint axis (in the joint frame) rotated into base axes.
     """
     q = np.asarray(q_rad, dtype=float)
     m, d = kin.pin_model, kin.data
-    pin.computeJointJacobians(m, d, q)  # also runs forward kinematics
-    origins = np.array([d.oMi[i].translation for i in range(1, m.njoints)])
-    J = pin.getJointJacobian(m, d, m.njoints - 1, pin.ReferenceFrame.WORLD)
-    axes = J[3:, : m.nv].T.copy()
+    pin.forwardKinematics(m, d, q)
+    n = m.njoints - 1
+    origins = np.empty((n, 3))
+    axes = np.empty((n, 3))
+    local = _local_axes(kin)
+    for i in range(n):
+        placement = d.oMi[i + 1]
+        origins[i] = placement.translation
+        axes[i] = placement.rotation @ local[i]
     return origins, axes
+
+
+def _local_axes(kin: Kinematics) -> np.ndarray:
+    """Unit joint axes in their own joint frames (from the model the URDF was built from)."""
+    cached = getattr(kin, "_bsc_local_axes", None)
+    if cached is None:
+        a = np.array([j.axis for j in kin.model.joints], dtype=float)
+        cached = a / np.linalg.norm(a, axis=1, keepdims=True)
+        kin._bsc_local_axes = cached  # type: ignore[attr-defined]
+    return cached
 
 
 def _six(name: str, value: tuple[float, ...], *, positive: bool = False) -> None:
@@ -101,53 +134,84 @@ class BSCGains:
     """Per-joint gains of the BSC cascade (units in the names).
 
     Outer position loop (resolver error ``e`` [rad] to desired torque change [Nm]):
+    ``kp_nm_per_rad``, ``ki_nm_per_rad_s``, the integral clamped at
+    ``outer_integral_limit_nm`` [Nm].
 
-    - ``kp_nm_per_rad``, ``ki_nm_per_rad_s``; its integral is clamped at
-      ``outer_integral_limit_nm``.
+    Inner torque loop (torque error [Nm] to valve volts): ``kt_v_per_nm``
+    proportional, ``kti_v_per_nm_s`` integral, the integrator (which ends up
+    holding the valve where the joint carries its load) clamped at
+    ``inner_integral_limit_v`` [V].
 
-    Inner torque loop (torque error [Nm] to valve volts):
+    ``hold_band_rad``: while a joint's resolver error is inside it, both its
+    integrators hold (in position: the joint reads the count nearest its
+    target, so there is nothing left to resolve and integrating would only
+    walk the valve through the stiction into a stick-slip hunt).
+    ``wrench_filter_s``: time constant [s] of a first-order low-pass filter on
+    the base wrench (0: none).
 
-    - ``kt_v_per_nm`` proportional, ``kti_v_per_nm_s`` integral; the
-      integrator (which ends up holding the valve where the joint carries its
-      load) is clamped at ``inner_integral_limit_v``.
+    The defaults were designed per joint from the nominal ratings alone, with
+    ``T`` = 0.415 x rated torque per volt (stall torque per volt: the valve is
+    assumed to reach the rated torque at about a quarter opening) and
+    ``c`` = 0.104 x slew rate per volt (no-load speed per volt, from the 8.3e-4
+    A/V servo amplifier over the 8 mA valve rating): inner ``kt = 0.5 / T`` and
+    ``kti = 3 kt`` per second; outer ``kp = (w_c / c) T / 0.5`` for a
+    position-loop crossover ``w_c`` of 20 rad/s on joints 1-3 and 30 rad/s on the
+    wrist, ``ki = kp`` per second; the outer clamps allow half the rated torque.
 
-    ``wrench_filter_s``: time constant [s] of the first-order low-pass filter
-    on the base wrench (the sensor noise, about 1 N and 0.5 Nm per reading,
-    would otherwise reach the valves through the torque gains).
+    ``estimate_weight`` (0..1 per joint) scales the base-sensor estimate in the
+    torque error; 0 runs that joint's cascade on the position error alone.
+    Joint 6 defaults to 0: its torque (68 Nm rated, the plate's centre of mass
+    on its axis) cannot be resolved from the base, whose eq. 3-7 estimate for
+    it is dominated by the weight of the inboard links as soon as joint 5
+    moves (about 12 Nm per degree: the constant-gravity assumption of fine
+    motion fails first there).
     """
 
-    kp_nm_per_rad: tuple[float, ...] = (6.0e4, 8.0e4, 3.0e4, 1.4e4, 1.4e4, 1.7e3)
-    ki_nm_per_rad_s: tuple[float, ...] = (6.0e4, 8.0e4, 3.0e4, 1.4e4, 1.4e4, 1.7e3)
-    kt_v_per_nm: tuple[float, ...] = (1.0e-3, 0.8e-3, 2.0e-3, 4.0e-3, 4.0e-3, 3.0e-2)
-    kti_v_per_nm_s: tuple[float, ...] = (1.0e-2, 0.8e-2, 2.0e-2, 4.0e-2, 4.0e-2, 3.0e-1)
-    outer_integral_limit_nm: tuple[float, ...] = (1000.0, 1500.0, 600.0, 300.0, 300.0, 40.0)
+    kp_nm_per_rad: tuple[float, ...] = (3.1e5, 4.2e5, 1.0e5, 3.2e4, 3.2e4, 2.6e3)
+    ki_nm_per_rad_s: tuple[float, ...] = (3.1e5, 4.2e5, 1.0e5, 3.2e4, 3.2e4, 2.6e3)
+    kt_v_per_nm: tuple[float, ...] = (5.5e-4, 4.2e-4, 1.0e-3, 2.2e-3, 2.2e-3, 1.8e-2)
+    kti_v_per_nm_s: tuple[float, ...] = (1.65e-3, 1.25e-3, 3.0e-3, 6.5e-3, 6.5e-3, 5.3e-2)
+    outer_integral_limit_nm: tuple[float, ...] = (1100.0, 1450.0, 600.0, 280.0, 280.0, 34.0)
+    estimate_weight: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, 1.0, 0.0)
     inner_integral_limit_v: float = 8.0
-    wrench_filter_s: float = 0.03
+    hold_band_rad: float = 0.6 * 2.0 * math.pi / 4096
+    wrench_filter_s: float = 0.02
 
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
             if isinstance(v, tuple):
                 _six(f.name, v)
-        if not (isinstance(self.inner_integral_limit_v, (int, float)) and 0 <= self.inner_integral_limit_v <= DAC_LIMIT_V):
+            elif isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ModelError(f"BSCGains.{f.name}: expected a finite number >= 0, got {v!r}")
+        for i, w in enumerate(self.estimate_weight):
+            if w > 1.0:
+                raise ModelError(f"BSCGains.estimate_weight[{i}] (joint {i + 1}): expected 0..1, got {w!r}")
+        if self.inner_integral_limit_v > DAC_LIMIT_V:
             raise ModelError(f"BSCGains.inner_integral_limit_v: expected 0..{DAC_LIMIT_V:g} V, got {self.inner_integral_limit_v!r}")
-        if not (isinstance(self.wrench_filter_s, (int, float)) and math.isfinite(self.wrench_filter_s) and self.wrench_filter_s >= 0):
-            raise ModelError(f"BSCGains.wrench_filter_s: expected a finite time >= 0 s, got {self.wrench_filter_s!r}")
 
 
 class BaseSensorControl:
     """BSC joint controller (a :class:`~autoinsert.robot.joint_control.JointController`).
 
-    ``kinematics``: the controller's (nominal) model, used only for the joint
-    axes and origins; any payload it carries is irrelevant. Call
+    ``model`` (or a ready ``kinematics``): the controller's nominal model,
+    used only for the joint axes and origins (any payload is irrelevant);
+    the default model when neither is given. Call
     :meth:`reset` with the current state before the first :meth:`step`.
     """
 
-    def __init__(self, gains: BSCGains | None = None, kinematics: Kinematics | None = None, period_s: float = 0.01) -> None:
-        if not (math.isfinite(period_s) and period_s > 0):
-            raise ModelError(f"BaseSensorControl.period_s: expected a positive period, got {period_s!r}")
+    def __init__(
+        self,
+        gains: BSCGains | None = None,
+        *,
+        model: NominalModel | None = None,
+        kinematics: Kinematics | None = None,
+        period_s: float = 0.01,
+    ) -> None:
+        if not (isinstance(period_s, (int, float)) and math.isfinite(period_s) and period_s > 0):
+            raise ModelError(f"BaseSensorControl.period_s: expected a positive period [s], got {period_s!r}")
         self.gains = gains or BSCGains()
-        self.kin = kinematics or Kinematics()
+        self.kin = kinematics or Kinematics(model)
         self.period_s = period_s
         g = self.gains
         self._kp = np.asarray(g.kp_nm_per_rad)
@@ -155,6 +219,7 @@ class BaseSensorControl:
         self._kt = np.asarray(g.kt_v_per_nm)
         self._kti = np.asarray(g.kti_v_per_nm_s)
         self._outer_lim = np.asarray(g.outer_integral_limit_nm)
+        self._w_est = np.asarray(g.estimate_weight)
         self._alpha = 1.0 if g.wrench_filter_s <= 0 else 1.0 - math.exp(-period_s / g.wrench_filter_s)
         self._ref_wrench: np.ndarray | None = None
         self._last_v = np.zeros(6)
@@ -195,11 +260,12 @@ class BaseSensorControl:
         self._wrench_f = self._wrench_f + self._alpha * (np.asarray(state.base_wrench, dtype=float) - self._wrench_f)
         dtau_hat = self.torque_change(q, self._wrench_f)
         e = q_des - q
-        self._outer_i = np.clip(self._outer_i + self._ki * e * dt, -self._outer_lim, self._outer_lim)
+        run = np.abs(e) >= self.gains.hold_band_rad
+        self._outer_i = np.where(run, np.clip(self._outer_i + self._ki * e * dt, -self._outer_lim, self._outer_lim), self._outer_i)
         dtau_des = self._kp * e + self._outer_i
-        err = dtau_des - dtau_hat
+        err = dtau_des - self._w_est * dtau_hat
         lim = self.gains.inner_integral_limit_v
-        self._inner_i = np.clip(self._inner_i + self._kti * err * dt, -lim, lim)
+        self._inner_i = np.where(run, np.clip(self._inner_i + self._kti * err * dt, -lim, lim), self._inner_i)
         v = np.clip(self._inner_i + self._kt * err, -DAC_LIMIT_V, DAC_LIMIT_V)
         self._last_v = v
         self.torque_estimate_nm = dtau_hat

@@ -22,10 +22,16 @@ __all__ = ["PIGains", "JointPI"]
 
 @dataclass(frozen=True)
 class PIGains:
-    """Per-joint gains: ``kp_v_per_rad`` [V/rad], ``ki_v_per_rad_s`` [V/(rad s)], integrator clamp [V]."""
+    """Per-joint gains: ``kp_v_per_rad`` [V/rad], ``ki_v_per_rad_s`` [V/(rad s)], integrator clamp [V].
+
+    The defaults are a conservative legacy tuning, the same on every joint:
+    60 V/rad (a position-loop gain of about 7 /s on the big joints, 1.5 V for
+    a degree of error) and an integral time of 5 s (12 V/(rad s)), there to
+    take out the gravity droop over a few seconds.
+    """
 
     kp_v_per_rad: tuple[float, ...] = (60.0, 60.0, 60.0, 60.0, 60.0, 60.0)
-    ki_v_per_rad_s: tuple[float, ...] = (30.0, 30.0, 30.0, 30.0, 30.0, 30.0)
+    ki_v_per_rad_s: tuple[float, ...] = (12.0, 12.0, 12.0, 12.0, 12.0, 12.0)
     integral_limit_v: float = 5.0
 
     def __post_init__(self) -> None:

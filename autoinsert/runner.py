@@ -1,0 +1,166 @@
+"""Run one insertion: a tree on a Cartesian arm, ticked until it ends, judged by the simulator's truth.
+
+:func:`run_insertion` is backend-free: it gets a :class:`CartesianArm`, the
+receptacle as the planner is told it is, and a ``judge`` that says whether
+the plate is truly seated (simulation truth; on hardware a person). The tree
+never sees the judge. :func:`run_trial` builds a simulated world for one
+campaign trial (kinematic or pybullet) and runs it.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import py_trees
+from py_trees.common import Status
+
+from .fixture import ReceptacleGeometry, SeatCheck
+from .robot.arm import CartesianArm
+from .skills.context import KEYS, NAMESPACE, InsertionParams
+from .trees.registry import build_tree
+from .trees.sensing import Sensing
+
+__all__ = ["InsertionOutcome", "run_insertion", "run_trial", "FAILURE_MODES", "Judge"]
+
+FAILURE_MODES = ("jammed", "wedged", "hung", "force_limit", "timeout", "lost_contact", "fault")
+Judge = Callable[[], SeatCheck]
+TickObserver = Callable[[py_trees.behaviour.Behaviour, Sensing, int], None]
+
+
+@dataclass(frozen=True)
+class InsertionOutcome:
+    success: bool
+    failure_mode: str | None
+    tree_status: str
+    sim_time_s: float
+    wall_time_s: float
+    peak_force_n: float
+    force_limit_n: float
+    ticks: int
+    path_length_m: float
+    detail: str
+
+    def as_json(self) -> dict[str, object]:
+        keys = ("success", "failure_mode", "sim_time_s", "peak_force_n", "force_limit_n", "ticks")
+        out: dict[str, object] = {k: getattr(self, k) for k in keys}
+        out.update(tree_status=self.tree_status, wall_time_s=self.wall_time_s, path_length_m=self.path_length_m,
+                   detail=self.detail)
+        return out
+
+
+def _failure_word(tree_ok: bool, left: str | None, check: SeatCheck) -> str | None:
+    if tree_ok and check.seated:
+        return None
+    if left in FAILURE_MODES:
+        return left
+    if check.max_height_above_floor_m > 0.002 and check.max_xy_outside_m > 0:
+        return "hung"
+    return "wedged" if check.max_height_above_floor_m > 0.0005 else "jammed"
+
+
+def run_insertion(
+    tree_name: str,
+    arm: CartesianArm,
+    receptacle: ReceptacleGeometry,
+    judge: Judge,
+    params: InsertionParams | None = None,
+    *,
+    max_time_s: float | None = None,
+    observers: tuple[TickObserver, ...] = (),
+) -> InsertionOutcome:
+    """Tick ``tree_name`` on ``arm`` until it succeeds or fails, then judge the plate."""
+    params = params or InsertionParams()
+    wall0 = time.perf_counter()
+    py_trees.blackboard.Blackboard.clear()  # the blackboard is global: nothing leaks between insertions
+    root = build_tree(tree_name, params)
+    sensing = Sensing(params, receptacle.nominal().pose_in_base())
+    sample = arm.start()
+    sensing.ingest(sample)
+    py_trees.trees.setup(root, arm=arm, receptacle=receptacle.nominal(), params=params)
+    limit_s = max_time_s if max_time_s is not None else params.total_timeout_s + 30.0
+    path = 0.0
+    last = sample.tool_pose[:3, 3].copy()
+    ticks = 0
+    while True:
+        root.tick_once()
+        for obs in observers:
+            obs(root, sensing, ticks)
+        if root.status is not Status.RUNNING or sample.t_s > limit_s:
+            break
+        sample = arm.tick()
+        sensing.ingest(sample)
+        path += float(np.linalg.norm(sample.tool_pose[:3, 3] - last))
+        last = sample.tool_pose[:3, 3].copy()
+        ticks += 1
+    if root.status is Status.RUNNING:
+        root.stop(Status.INVALID)
+    arm.hold()
+    check = judge()
+    left = py_trees.blackboard.Blackboard.get(f"{NAMESPACE}/{KEYS.FAILURE}")
+    tree_ok = root.status is Status.SUCCESS
+    mode = _failure_word(tree_ok, left, check)
+    if sample.t_s > limit_s and not tree_ok:
+        mode = "timeout"
+    return InsertionOutcome(
+        success=tree_ok and check.seated,
+        failure_mode=mode,
+        tree_status=root.status.value,
+        sim_time_s=float(sample.t_s),
+        wall_time_s=time.perf_counter() - wall0,
+        peak_force_n=sensing.peak_force_n,
+        force_limit_n=params.force_limit_n,
+        ticks=ticks,
+        path_length_m=path,
+        detail=check.detail if tree_ok else f"tree failed ({left or root.status.value}); truth: {check.detail}",
+    )
+
+
+def _params_from_json(config_json: str) -> InsertionParams:
+    return InsertionParams.from_mapping(json.loads(config_json) or None)
+
+
+def run_trial(spec: "TrialSpecLike") -> "TrialResultLike":  # type: ignore[name-defined]  # noqa: F821
+    """One campaign trial: a fresh simulated world for ``spec`` (see autoinsert.trials.spec)."""
+    from .trials.spec import TrialResult
+
+    params = _params_from_json(spec.config_json)
+    rec = ReceptacleGeometry(clearance_m=spec.clearance_m, misalign=tuple(spec.misalign))
+    out = simulate(spec.tree, spec.sim, rec, params, seed=spec.seed)
+    return TrialResult(
+        success=out.success,
+        failure_mode=out.failure_mode,
+        sim_time_s=out.sim_time_s,
+        wall_time_s=out.wall_time_s,
+        peak_force_n=out.peak_force_n,
+        force_limit_n=out.force_limit_n,
+        ticks=out.ticks,
+        path_length_m=out.path_length_m,
+    )
+
+
+def simulate(tree: str, sim: str, receptacle: ReceptacleGeometry, params: InsertionParams, *, seed: int = 0,
+             observers: tuple[TickObserver, ...] = ()) -> InsertionOutcome:
+    """Build the ``sim`` backend around the true ``receptacle`` and run ``tree`` on it."""
+    if sim == "kinematic":
+        from sims.kinematic import KinematicConfig, KinematicSim
+        from .fixture import seat_check
+
+        ksim = KinematicSim(KinematicConfig(receptacle=receptacle, seed=seed))
+        return run_insertion(tree, ksim, receptacle, lambda: seat_check(ksim.plate_pose_in_receptacle(), receptacle),
+                             params, observers=observers)
+    if sim == "pybullet":
+        from sims.testbed_arm import testbed_arm
+
+        with testbed_arm(receptacle, seed=seed) as (arm, judge):
+            return run_insertion(tree, arm, receptacle, judge, params, observers=observers)
+    from .robot.model import ModelError
+
+    raise ModelError(f"unknown simulator {sim!r}; known: kinematic, pybullet")
+
+
+__all__ += ["simulate"]
+

@@ -1,0 +1,116 @@
+"""Guards as tree structure: force limit, sensor sanity, workspace, simulated-time timeouts, back-off.
+
+These are what a reviewer sees in the tree's picture: every skill runs under
+them, and none of them is hidden inside a skill.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import numpy as np
+import py_trees
+from py_trees.common import Access, Status
+
+from ..skills.base import ArmSkill
+from ..skills.context import KEYS, NAMESPACE
+
+__all__ = ["SimTimeout", "force_guard", "sensor_guard", "workspace_guard", "BackOff"]
+
+
+def _key(k: str) -> str:
+    return f"{NAMESPACE}/{k}"
+
+
+class SimTimeout(py_trees.decorators.Timeout):
+    """py_trees' Timeout on the robot's own clock (simulated time in simulation), not the wall clock."""
+
+    def __init__(self, name: str, child: py_trees.behaviour.Behaviour, duration: float) -> None:
+        super().__init__(name=name, child=child, duration=duration)
+        self.clock = self.attach_blackboard_client(name=f"{name} clock", namespace=NAMESPACE)
+        self.clock.register_key(key=KEYS.T_S, access=Access.READ)
+        self.clock.register_key(key=KEYS.FAILURE, access=Access.WRITE)
+
+    def initialise(self) -> None:
+        self.finish_time = float(self.clock.get(KEYS.T_S)) + self.duration
+        self.feedback_message = ""
+
+    def update(self) -> Status:
+        now = float(self.clock.get(KEYS.T_S))
+        if self.decorated.status == Status.RUNNING and now > self.finish_time:
+            self.feedback_message = f"timed out after {self.duration:g} s"
+            self.decorated.stop(Status.INVALID)
+            self.clock.set(KEYS.FAILURE, "timeout")
+            return Status.FAILURE
+        return self.decorated.status
+
+
+def _force_below(limit_n: float, blackboard: Any) -> bool:
+    return float(blackboard.get(_key(KEYS.FORCE_N))) < limit_n
+
+
+def force_guard(child: py_trees.behaviour.Behaviour, limit_n: float) -> py_trees.decorators.EternalGuard:
+    """Run ``child`` only while the averaged contact force stays below ``limit_n``."""
+    return py_trees.decorators.EternalGuard(
+        name=f"Force < {limit_n:g} N",
+        child=child,
+        condition=functools.partial(_force_below, limit_n),
+        blackboard_keys=[_key(KEYS.FORCE_N)],
+    )
+
+
+def _sensor_ok(blackboard: Any) -> bool:
+    return bool(blackboard.get(_key(KEYS.SENSOR_OK)))
+
+
+def sensor_guard(child: py_trees.behaviour.Behaviour) -> py_trees.decorators.EternalGuard:
+    """Run ``child`` only while the wrist readings are sane (finite, changing, within range)."""
+    return py_trees.decorators.EternalGuard(
+        name="Sensors sane", child=child, condition=_sensor_ok, blackboard_keys=[_key(KEYS.SENSOR_OK)]
+    )
+
+
+def _in_workspace(blackboard: Any) -> bool:
+    return bool(blackboard.get(_key(KEYS.WORKSPACE_OK)))
+
+
+def workspace_guard(child: py_trees.behaviour.Behaviour) -> py_trees.decorators.EternalGuard:
+    """Run ``child`` only while every commanded pose is inside the workspace and the joint limits."""
+    return py_trees.decorators.EternalGuard(
+        name="Within workspace and joint limits", child=child, condition=_in_workspace,
+        blackboard_keys=[_key(KEYS.WORKSPACE_OK)],
+    )
+
+
+class BackOff(ArmSkill):
+    """Lift the plate straight up by ``lift_m`` (believed vertical), then report the failure."""
+
+    def __init__(self, lift_m: float = 0.02, name: str = "BackOff") -> None:
+        super().__init__(name)
+        self.lift_m = lift_m
+        self.bb.register_key(key=KEYS.FORCE_N, access=Access.READ)
+
+    def initialise(self) -> None:
+        if self.bb.get(KEYS.FORCE_N) is not None and float(self.bb.get(KEYS.FORCE_N)) >= self.params.force_limit_n:
+            self.bb.set(KEYS.FAILURE, "force_limit")
+        P = self.plate_pose()
+        P[:3, 3] += np.array([0.0, 0.0, self.lift_m])
+        self.target = P
+        self.ticks = 0
+        self.phase("backing off")
+        try:
+            self.command_plate(P)
+        except ValueError:
+            if self.arm is not None:
+                self.arm.hold()
+
+    def update(self) -> Status:
+        self.ticks += 1
+        if (self.arm is not None and self.arm.at_goal()) or self.ticks > 500:
+            return Status.SUCCESS
+        return Status.RUNNING
+
+    def terminate(self, new_status: Status) -> None:
+        if self.arm is not None and new_status is not Status.RUNNING:
+            self.arm.hold()

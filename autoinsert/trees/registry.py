@@ -1,0 +1,48 @@
+"""Trees by name; the error for an unknown name lists the known ones."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+import py_trees
+import yaml
+
+from ..robot.model import ModelError
+from ..skills import InsertionParams
+from .direct import direct_tree
+from .exploratory import exploratory_tree
+
+__all__ = ["TREES", "build_tree", "tree_names", "load_params"]
+
+TREES: dict[str, Callable[[InsertionParams], py_trees.behaviour.Behaviour]] = {
+    "exploratory": exploratory_tree,
+    "direct": direct_tree,
+}
+
+
+def tree_names() -> tuple[str, ...]:
+    return tuple(sorted(TREES))
+
+
+def build_tree(name: str, params: InsertionParams | None = None) -> py_trees.behaviour.Behaviour:
+    """A fresh tree called ``name`` with ``params`` (defaults that work when None)."""
+    try:
+        factory = TREES[name]
+    except KeyError:
+        raise ModelError(f"unknown tree {name!r}; known trees: {', '.join(tree_names())}") from None
+    return factory(params or InsertionParams())
+
+
+def load_params(path: str | Path | None) -> InsertionParams:
+    """Tree parameters from a YAML (or JSON) file; None gives the defaults."""
+    if path is None:
+        return InsertionParams()
+    p = Path(path)
+    try:
+        raw = yaml.safe_load(p.read_text())
+    except OSError as exc:
+        raise ModelError(f"cannot read tree config {str(p)!r}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise ModelError(f"{p}: not valid YAML ({exc})") from None
+    return InsertionParams.from_mapping(raw)
