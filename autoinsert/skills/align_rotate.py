@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pinocchio as pin
 from py_trees.common import Status
 
 from .base import ArmSkill
@@ -33,6 +34,19 @@ Z = np.array([0.0, 0.0, 1.0])
 def _yaw(R: np.ndarray) -> float:
     """Heading of the plate's long edge (its y axis) in the horizontal plane, from +y [rad]."""
     return math.atan2(-R[0, 1], R[1, 1])
+
+
+def _apart(A: np.ndarray, B: np.ndarray, lever_m: float = 0.5) -> float:
+    """How far two poses are apart [m]: translation plus rotation times a typical lever arm."""
+    return float(np.linalg.norm(A[:3, 3] - B[:3, 3]) + lever_m * np.linalg.norm(pin.log3(A[:3, :3].T @ B[:3, :3])))
+
+
+def _about(point: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """4x4 rotation ``R`` about ``point``."""
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = point - R @ point
+    return T
 
 
 def _face_heading(R: np.ndarray) -> float:
@@ -237,10 +251,10 @@ class AlignAndRotate(ArmSkill):
         F = self.force_B()
         P = self.plate_pose()
         centre = P[:3, 3]
-        keep = self._keep_corner(F)  # light pressure into the rails' corner (its moment is small)
-        self.cmd[:2, 3] += keep[:2]
         if F[2] < p.touch_force_n:
             self.level_ticks = 0
+            keep = self._keep_corner(F)  # light pressure into the rails' corner while going down
+            self.cmd[:2, 3] += keep[:2]
             self.cmd[2, 3] -= p.approach_speed_m_s * TICK_S * 0.2
             self.command_plate(self.cmd)
             return Status.RUNNING
@@ -251,6 +265,7 @@ class AlignAndRotate(ArmSkill):
         if off < 0.25:
             self.level_ticks += 1
             if self.level_ticks >= 10:
+                self._take_floor_tilt(P)
                 self.phase("level: the floor pushes at the plate's centre")
                 if self.arm is not None:
                     self.arm.hold()
@@ -259,16 +274,33 @@ class AlignAndRotate(ArmSkill):
         self.level_ticks = 0
         if self.turned_level() > math.radians(3.0):
             return self.fail("wedged", "could not bring the plate level on the floor")
-        # turn about the edge that touches, the long way first: lowers the far side, moves nothing sideways
-        if abs(r[1]) / (plate.length_m / 2) >= abs(r[0]) / (plate.width_m / 2):
-            axis = np.array([-math.copysign(1.0, r[1]), 0.0, 0.0])
+        # turn about the touching edge of the lower face (plate axes: the plate is tilted to the belief),
+        # the long way first: it lowers the far side and moves nothing sideways
+        R = P[:3, :3]
+        r_p = R.T @ r
+        r_p[2] = 0.0
+        if abs(r_p[1]) / (plate.length_m / 2) >= abs(r_p[0]) / (plate.width_m / 2):
+            axis = R @ np.array([math.copysign(1.0, r_p[1]), 0.0, 0.0])  # right-handed turn lowers the far end
+            edge = np.array([0.0, math.copysign(plate.length_m / 2, r_p[1]), 0.0])  # the touching end's edge
         else:
-            axis = np.array([0.0, math.copysign(1.0, r[0]), 0.0])
+            axis = R @ np.array([0.0, -math.copysign(1.0, r_p[0]), 0.0])
+            edge = np.array([math.copysign(plate.width_m / 2, r_p[0]), 0.0, 0.0])
         rate = math.radians(p.rotate_speed_deg_s) * TICK_S * 0.1
-        self.cmd = pivot(self.cmd, centre + r, axis, rate)
+        if _apart(self.cmd, P) > 0.0005:  # the last turns were blocked: start again from where the plate is
+            self.cmd = P.copy()
+        self.cmd = pivot(self.cmd, R @ edge + centre, axis, rate)
         self._level_turn += rate
         self.command_plate(self.cmd)
         return Status.RUNNING
+
+    def _take_floor_tilt(self, P: np.ndarray) -> None:
+        """The plate lies flat on the floor now: tilt the belief about the corner so the floor is level in it."""
+        corner = self._corner_B(P)
+        tilt = np.eye(4)
+        tilt[:3, :3] = P[:3, :3]
+        tilt[:3, :3] = pivot(np.eye(4), corner, Z, -_yaw(P[:3, :3]))[:3, :3] @ P[:3, :3]  # keep the heading
+        B = self.belief @ _about(corner, tilt[:3, :3])
+        self.set_belief(B)
 
     def turned_level(self) -> float:
         return self._level_turn

@@ -32,18 +32,22 @@ class VerifySeated(ArmSkill):
         assert self.receptacle is not None
         p = self.params
         if self.stage == "height":
-            z = float(self.plate_pose()[2, 3])
-            if abs(z) > 0.0015:
-                return self.fail("hung", f"the plate rests {z * 1e3:.1f} mm from the floor the corner found")
+            P = self.plate_pose()
+            corners = self.receptacle.plate.lower_face_corners() @ P[:3, :3].T + P[:3, 3]
+            z = float(np.max(np.abs(corners[:, 2])))
+            if z > 0.0015:
+                return self.fail("hung", f"a corner rests {z * 1e3:.1f} mm from the floor the plate found")
             self.stage = "probe"
             self._start_probe()
             return Status.RUNNING
         if self.stage == "probe":
             axis = self.probes[0]
             F = self.force_B()
-            moved = self.plate_pose()[axis, 3] - self.home[axis, 3]
+            P = self.plate_pose()
+            moved = P[axis, 3] - self.home[axis, 3]
+            blocked = self.cmd[axis, 3] - P[axis, 3] > 0.0003  # the plate no longer follows the probe
             clearance = self.receptacle.clearance_m
-            if -F[axis] > p.rail_force_n:
+            if -F[axis] > p.rail_force_n or blocked:
                 if moved > clearance + p.probe_m:
                     return self.fail("hung", "the rail is further than the clearance: the plate is not inside")
                 return self._next_probe()
