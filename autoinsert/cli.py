@@ -190,6 +190,18 @@ def _cmd_robot_move(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bench_accuracy(args: argparse.Namespace) -> int:
+    from sims.accuracy import accuracy_figures
+
+    out = accuracy_figures(quick=args.quick, seed=args.seed)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        for k, v in out.items():
+            print(f"{k:32s} {v}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="autoinsert", description=__doc__.splitlines()[0] if __doc__ else None)
     sub = p.add_subparsers(dest="command", required=True)
@@ -231,6 +243,14 @@ def build_parser() -> argparse.ArgumentParser:
     theo.add_argument("--seed", type=int, default=0)
     theo.add_argument("-o", "--output", required=True, help="pose log CSV to write")
     theo.set_defaults(func=_cmd_theodolite)
+
+    bench = sub.add_parser("bench", help="measure the figures of docs/benchmarks.md")
+    bsub = bench.add_subparsers(dest="bench_command", required=True)
+    acc = bsub.add_parser("accuracy", help="repeatability, absolute accuracy and the plane test (thesis chapter 3)")
+    acc.add_argument("--quick", action="store_true", help="a smaller version, under a minute")
+    acc.add_argument("--seed", type=int, default=1)
+    acc.add_argument("--json", action="store_true")
+    acc.set_defaults(func=_cmd_bench_accuracy)
 
     drop = sub.add_parser("drop", help="lower the plate into the receptacle under position control (pybullet)")
     drop.add_argument("--clearance-mm", type=_finite, default=1.0, help="total clearance per axis [mm]")

@@ -30,91 +30,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
-from typing import Callable
 
 import numpy as np
 
 from autoinsert.robot.bsc import BaseSensorControl, BSCGains
-from autoinsert.robot.interface import RobotState
-from autoinsert.robot.joint_control import JointController
-from autoinsert.robot.kinematics import Kinematics
 from autoinsert.robot.model import default_model
 from autoinsert.robot.pi import JointPI
-from sims.testbed import PybulletTestbed, TestbedConfig
-
-
-def joint_ramp(q0: np.ndarray, q1: np.ndarray, speed_rad_s: float, period_s: float) -> list[np.ndarray]:
-    """Set-points from ``q0`` to ``q1`` [rad], straight in joint space, no joint faster than ``speed_rad_s``."""
-    span = float(np.max(np.abs(q1 - q0)))
-    n = max(1, int(math.ceil(span / (speed_rad_s * period_s))))
-    return [q0 + (q1 - q0) * (k / n) for k in range(1, n + 1)]
-
-
-class _Runner:
-    """Drives one controller on one testbed, one tick per set-point."""
-
-    def __init__(self, tb: PybulletTestbed, ctrl: JointController) -> None:
-        self.tb, self.ctrl = tb, ctrl
-        self.state: RobotState = tb.read()
-        ctrl.reset(self.state)
-
-    def track(self, setpoints: list[np.ndarray]) -> None:
-        for q in setpoints:
-            self.tb.write(self.ctrl.step(self.state, q))
-            self.state = self.tb.read()
-
-    def hold(self, q: np.ndarray, seconds: float) -> None:
-        self.track([q] * int(round(seconds / self.tb.period_s)))
-
-
-def repeatability(
-    make_controller: Callable[[], JointController],
-    *,
-    returns: int,
-    seed: int,
-    amplitude_deg: float,
-    speed_deg_s: float,
-    dwell_away_s: float,
-    settle_s: float,
-) -> dict[str, object]:
-    """Scatter [mm] of the true tool position over ``returns`` returns to the reference."""
-    cfg = TestbedConfig(receptacle=None, payload="plate", seed=seed)
-    with PybulletTestbed(cfg) as tb:
-        tb.configure()
-        tb.activate()
-        run = _Runner(tb, make_controller())
-        q_ref = run.state.q_rad.copy()
-        lo = np.array(tb.model.lower_rad) + math.radians(2)
-        hi = np.array(tb.model.upper_rad) - math.radians(2)
-        rng = np.random.default_rng(seed)
-        speed = math.radians(speed_deg_s)
-        run.hold(q_ref, 3.0)  # settle at the reference first (the integrators take up the load)
-        points, counts = [], []
-        for _ in range(returns):
-            q_away = np.clip(q_ref + np.radians(rng.uniform(-amplitude_deg, amplitude_deg, 6)), lo, hi)
-            run.track(joint_ramp(q_ref, q_away, speed, tb.period_s))
-            run.hold(q_away, dwell_away_s)
-            run.track(joint_ramp(q_away, q_ref, speed, tb.period_s))
-            run.hold(q_ref, settle_s)
-            points.append(tb.truth().tool_pose[:3, 3].copy())
-            counts.append((q_ref - run.state.q_rad) / tb.model.resolver_step_rad)
-    p = np.array(points)
-    d_mm = 1000.0 * np.linalg.norm(p - p.mean(axis=0), axis=1)
-    c = np.array(counts)
-    return {
-        "rms_mm": float(np.sqrt(np.mean(d_mm**2))),
-        "max_mm": float(d_mm.max()),
-        "final_error_counts_rms": np.sqrt(np.mean(c**2, axis=0)).round(2).tolist(),
-        "q_ref_rad": q_ref,
-    }
-
-
-def resolver_limit_rms_mm(q_rad: np.ndarray, step_rad: float) -> float:
-    """RMS tool scatter [mm] from each joint lying uniformly within one resolver count (nominal Jacobian)."""
-    J = Kinematics(payload="plate").jacobian(q_rad, "tool")[:3]
-    return 1000.0 * math.sqrt(float(np.sum(J**2)) * step_rad**2 / 12.0)
+from sims.accuracy import repeatability, resolver_limit_rms_mm
 
 
 def main() -> None:
