@@ -252,6 +252,11 @@ def build_parser() -> argparse.ArgumentParser:
     acc.add_argument("--json", action="store_true")
     acc.set_defaults(func=_cmd_bench_accuracy)
 
+    from .trials.commands import add_report, add_trials
+
+    add_trials(sub)
+    add_report(sub)
+
     drop = sub.add_parser("drop", help="lower the plate into the receptacle under position control (pybullet)")
     drop.add_argument("--clearance-mm", type=_finite, default=1.0, help="total clearance per axis [mm]")
     drop.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
@@ -273,6 +278,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         # Validation errors of models and configs name the field and the value.
         print(f"autoinsert: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("autoinsert: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -1,0 +1,333 @@
+"""The campaign results store: one SQLite file (stdlib ``sqlite3``, WAL mode).
+
+Tables:
+
+- ``meta``: key/value (``schema_version``, ``created_by``);
+- ``campaign``: one row per campaign: tree, simulator, trial function, the
+  configuration as canonical JSON and its hash (the campaign's identity), the
+  campaign seed, the trial count asked for, the project version, created;
+- ``trial``: one row per finished trial: sweep point and index
+  (``UNIQUE(campaign_id, point, trial_index)``: a resumed campaign can never
+  store a trial twice), the spec (seed, clearance, tree parameters,
+  misalignment) and the result (outcome, failure mode, sim and wall time, peak
+  force and its limit, ticks, path length, and the error text of a trial
+  whose function raised).
+
+Each finished trial is committed on its own, so a process killed at any
+instant (even ``SIGKILL``) loses no trial it had stored. ``PRAGMA
+user_version`` holds the schema version and ``PRAGMA application_id`` marks
+the file as ours; :func:`check_store` reads both without writing anything
+(from the file header when no write-ahead log is present), so an incompatible
+or foreign file is refused untouched.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import sqlite3
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator
+
+from .spec import AXES, TrialResult, TrialSpec
+
+__all__ = [
+    "APPLICATION_ID",
+    "SCHEMA_VERSION",
+    "CampaignRow",
+    "StoreError",
+    "TrialRow",
+    "TrialStore",
+    "check_store",
+]
+
+#: Version of the tables below; a store with another one is refused.
+SCHEMA_VERSION = 1
+#: ``PRAGMA application_id`` of an autoinsert trial store ("AITR").
+APPLICATION_ID = 0x41495452
+_MAGIC = b"SQLite format 3\x00"
+
+_SCHEMA = f"""
+CREATE TABLE meta (
+    key   TEXT PRIMARY KEY,
+    value TEXT NOT NULL
+);
+CREATE TABLE campaign (
+    id              INTEGER PRIMARY KEY,
+    config_hash     TEXT NOT NULL UNIQUE,
+    tree            TEXT NOT NULL,
+    sim             TEXT NOT NULL,
+    trial_fn        TEXT NOT NULL,
+    config_json     TEXT NOT NULL,
+    seed            INTEGER NOT NULL,
+    n               INTEGER NOT NULL,
+    n_points        INTEGER NOT NULL,
+    project_version TEXT NOT NULL,
+    created         TEXT NOT NULL
+);
+CREATE TABLE trial (
+    id            INTEGER PRIMARY KEY,
+    campaign_id   INTEGER NOT NULL REFERENCES campaign(id),
+    point         INTEGER NOT NULL,
+    trial_index   INTEGER NOT NULL,
+    seed          INTEGER NOT NULL,
+    clearance_m   REAL NOT NULL,
+    config_json   TEXT NOT NULL,
+    {", ".join(f"d{a} REAL NOT NULL" for a in AXES)},
+    success       INTEGER NOT NULL,
+    failure_mode  TEXT,
+    sim_time_s    REAL NOT NULL,
+    wall_time_s   REAL NOT NULL,
+    peak_force_n  REAL NOT NULL,
+    force_limit_n REAL NOT NULL,
+    ticks         INTEGER NOT NULL,
+    path_length_m REAL NOT NULL,
+    error         TEXT,
+    finished      TEXT NOT NULL,
+    UNIQUE (campaign_id, point, trial_index)
+);
+"""
+
+
+class StoreError(ValueError):
+    """The store cannot be used (incompatible version, not a store, unreadable); the file is left as it was."""
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+def check_store(path: str | os.PathLike[str]) -> bool:
+    """Whether ``path`` is an existing compatible store (``False``: absent or empty, a new one may be made).
+
+    Raises :class:`StoreError` for a file that is not an autoinsert trial
+    store or has another schema version. Writes nothing, creates nothing.
+    """
+    p = Path(path)
+    if not p.exists():
+        return False
+    if p.is_dir():
+        raise StoreError(f"store {str(p)!r} is a directory, not a trial store file")
+    try:
+        with open(p, "rb") as fh:
+            header = fh.read(100)
+    except OSError as exc:
+        raise StoreError(f"cannot read store {str(p)!r}: {exc.strerror or exc}") from None
+    if not header:
+        return False
+    if len(header) < 100 or not header.startswith(_MAGIC):
+        raise StoreError(f"{str(p)!r} is not an autoinsert trial store (not an SQLite database); "
+                         "choose another --store")
+    wal = Path(str(p) + "-wal")
+    if wal.exists() and wal.stat().st_size > 0:
+        # Unclean shutdown or open elsewhere: the header may be stale; ask SQLite (read-only).
+        try:
+            con = sqlite3.connect(f"{p.resolve().as_uri()}?mode=ro", uri=True)
+            try:
+                version = con.execute("PRAGMA user_version").fetchone()[0]
+                app_id = con.execute("PRAGMA application_id").fetchone()[0]
+            finally:
+                con.close()
+        except sqlite3.Error as exc:
+            raise StoreError(f"cannot read store {str(p)!r}: {exc}") from None
+    else:
+        version, app_id = struct.unpack(">I", header[60:64])[0], struct.unpack(">i", header[68:72])[0]
+    if app_id != APPLICATION_ID:
+        raise StoreError(f"{str(p)!r} is an SQLite database but not an autoinsert trial store; "
+                         "choose another --store")
+    if version != SCHEMA_VERSION:
+        newer = "a newer" if version > SCHEMA_VERSION else "an older"
+        raise StoreError(f"store {str(p)!r} was written by {newer} autoinsert (store schema version {version}; "
+                         f"this autoinsert reads version {SCHEMA_VERSION}); use a new --store, or the autoinsert "
+                         "version that wrote it")
+    return True
+
+
+@dataclass(frozen=True)
+class CampaignRow:
+    """A campaign as stored."""
+
+    id: int
+    config_hash: str
+    tree: str
+    sim: str
+    trial_fn: str
+    config_json: str
+    seed: int
+    n: int
+    n_points: int
+    project_version: str
+    created: str
+
+
+@dataclass(frozen=True)
+class TrialRow:
+    """A finished trial as stored: where it sits in its campaign, its spec, its result."""
+
+    campaign_id: int
+    point: int
+    trial_index: int
+    spec: TrialSpec
+    result: TrialResult
+    error: str | None
+
+
+class TrialStore:
+    """An open store. Use :meth:`open` (checks compatibility first); close it (or use ``with``)."""
+
+    def __init__(self, con: sqlite3.Connection, path: Path, readonly: bool) -> None:
+        self._con = con
+        self.path = path
+        self.readonly = readonly
+
+    # -- opening ---------------------------------------------------------------------------------------------
+    @classmethod
+    def open(cls, path: str | os.PathLike[str], *, readonly: bool = False, project_version: str = "") -> TrialStore:
+        """Open (or, unless ``readonly``, create) the store at ``path``.
+
+        A missing store with ``readonly`` raises :class:`StoreError`; so does an
+        incompatible one, which is left untouched.
+        """
+        p = Path(path)
+        exists = check_store(p)
+        if readonly:
+            if not exists:
+                raise StoreError(f"no trial store at {str(p)!r} (run `autoinsert trials ... --store {p}` first)")
+            # Read-write connection that only reads (closing it tidies the -wal/-shm files away);
+            # a file we may not write is opened read-only instead.
+            mode = "rw" if os.access(p, os.W_OK) and os.access(p.parent, os.W_OK) else "ro"
+            try:
+                con = sqlite3.connect(f"{p.resolve().as_uri()}?mode={mode}", uri=True, timeout=30.0,
+                                      isolation_level=None)
+                con.execute("PRAGMA query_only = ON")
+            except sqlite3.Error as exc:
+                raise StoreError(f"cannot open store {str(p)!r}: {exc}") from None
+            return cls(con, p, True)
+        if not p.parent.exists():
+            raise StoreError(f"cannot create store {str(p)!r}: directory {str(p.parent)!r} does not exist")
+        try:
+            con = sqlite3.connect(p, timeout=30.0, isolation_level=None)
+            con.execute("PRAGMA journal_mode = WAL")
+            con.execute("PRAGMA synchronous = NORMAL")  # WAL + NORMAL: durable against a killed process
+            con.execute("PRAGMA foreign_keys = ON")
+            if not exists:
+                con.execute("BEGIN IMMEDIATE")
+                # Another process may have created it meanwhile.
+                if con.execute("PRAGMA application_id").fetchone()[0] != APPLICATION_ID:
+                    for stmt in _SCHEMA.split(";"):
+                        if stmt.strip():
+                            con.execute(stmt)
+                    con.execute("INSERT INTO meta VALUES ('schema_version', ?), ('created_by', ?)",
+                                (str(SCHEMA_VERSION), f"autoinsert {project_version}".strip()))
+                    con.execute(f"PRAGMA application_id = {APPLICATION_ID}")
+                    con.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+                con.execute("COMMIT")
+        except sqlite3.Error as exc:
+            raise StoreError(f"cannot open store {str(p)!r}: {exc}") from None
+        return cls(con, p, False)
+
+    def close(self) -> None:
+        """Close the connection (checkpoints the write-ahead log)."""
+        self._con.close()
+
+    def __enter__(self) -> TrialStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- campaigns -------------------------------------------------------------------------------------------
+    def campaign_by_hash(self, config_hash: str) -> CampaignRow | None:
+        """The campaign with this configuration hash, if stored."""
+        row = self._con.execute("SELECT * FROM campaign WHERE config_hash = ?", (config_hash,)).fetchone()
+        return CampaignRow(*row) if row else None
+
+    def campaigns(self) -> list[CampaignRow]:
+        """All campaigns, oldest first."""
+        return [CampaignRow(*r) for r in self._con.execute("SELECT * FROM campaign ORDER BY id")]
+
+    def campaign(self, campaign_id: int) -> CampaignRow:
+        """The campaign with this id."""
+        row = self._con.execute("SELECT * FROM campaign WHERE id = ?", (campaign_id,)).fetchone()
+        if not row:
+            raise StoreError(f"store {str(self.path)!r} has no campaign {campaign_id}")
+        return CampaignRow(*row)
+
+    def ensure_campaign(self, *, config_hash: str, tree: str, sim: str, trial_fn: str, config_json: str, seed: int,
+                        n: int, n_points: int, project_version: str) -> tuple[CampaignRow, bool]:
+        """The stored campaign of this configuration (``n`` raised to at least ``n``), or a new one; and whether new."""
+        self._con.execute("BEGIN IMMEDIATE")
+        try:
+            old = self.campaign_by_hash(config_hash)
+            if old is None:
+                self._con.execute(
+                    "INSERT INTO campaign (config_hash, tree, sim, trial_fn, config_json, seed, n, n_points, "
+                    "project_version, created) VALUES (?,?,?,?,?,?,?,?,?,?)",
+                    (config_hash, tree, sim, trial_fn, config_json, seed, n, n_points, project_version, _now()))
+            elif n > old.n:
+                self._con.execute("UPDATE campaign SET n = ? WHERE id = ?", (n, old.id))
+            self._con.execute("COMMIT")
+        except BaseException:
+            self._con.execute("ROLLBACK")
+            raise
+        row = self.campaign_by_hash(config_hash)
+        assert row is not None
+        return row, old is None
+
+    # -- trials ----------------------------------------------------------------------------------------------
+    def done_keys(self, campaign_id: int) -> set[tuple[int, int]]:
+        """``(point, trial_index)`` of the campaign's stored trials."""
+        return {(p, i) for p, i in self._con.execute(
+            "SELECT point, trial_index FROM trial WHERE campaign_id = ?", (campaign_id,))}
+
+    _TRIAL_COLUMNS = ("campaign_id, point, trial_index, seed, clearance_m, config_json, "
+                      + ", ".join("d" + a for a in AXES)
+                      + ", success, failure_mode, sim_time_s, wall_time_s, peak_force_n, force_limit_n, ticks, "
+                        "path_length_m, error, finished")
+
+    def add_trial(self, campaign_id: int, point: int, index: int, spec: TrialSpec, result: TrialResult,
+                  error: str | None = None) -> bool:
+        """Store one finished trial and commit; ``False`` if that trial was already stored (nothing changes)."""
+        cur = self._con.execute(
+            f"INSERT OR IGNORE INTO trial ({self._TRIAL_COLUMNS}) "
+            f"VALUES ({', '.join(['?'] * len(self._TRIAL_COLUMNS.split(',')))})",
+            (campaign_id, point, index, spec.seed, spec.clearance_m, spec.config_json, *spec.misalign,
+             int(bool(result.success)), result.failure_mode, float(result.sim_time_s), float(result.wall_time_s),
+             float(result.peak_force_n), float(result.force_limit_n), int(result.ticks),
+             float(result.path_length_m), error, _now()))
+        return cur.rowcount == 1
+
+    def delete_errored(self, campaign_id: int) -> int:
+        """Remove the campaign's trials whose trial function raised (to run them again); how many."""
+        cur = self._con.execute("DELETE FROM trial WHERE campaign_id = ? AND error IS NOT NULL", (campaign_id,))
+        return cur.rowcount
+
+    def count(self, campaign_id: int | None = None) -> int:
+        """Number of stored trials (of one campaign, or all)."""
+        if campaign_id is None:
+            return self._con.execute("SELECT COUNT(*) FROM trial").fetchone()[0]
+        return self._con.execute("SELECT COUNT(*) FROM trial WHERE campaign_id = ?", (campaign_id,)).fetchone()[0]
+
+    def trials(self, campaign_id: int, *, max_index: int | None = None) -> Iterator[TrialRow]:
+        """The campaign's stored trials ordered by point and index (``trial_index < max_index`` if given)."""
+        camp = self.campaign(campaign_id)
+        q = "SELECT * FROM trial WHERE campaign_id = ?"
+        args: list[Any] = [campaign_id]
+        if max_index is not None:
+            q += " AND trial_index < ?"
+            args.append(max_index)
+        q += " ORDER BY point, trial_index"
+        cur = self._con.execute(q, args)
+        names = [d[0] for d in cur.description]
+        for raw in cur:
+            r = dict(zip(names, raw))
+            spec = TrialSpec(tree=camp.tree, sim=camp.sim, clearance_m=r["clearance_m"],
+                             misalign=tuple(r["d" + a] for a in AXES),  # type: ignore[arg-type]
+                             seed=r["seed"], config_json=r["config_json"])
+            result = TrialResult(success=bool(r["success"]), failure_mode=r["failure_mode"],
+                                 sim_time_s=r["sim_time_s"], wall_time_s=r["wall_time_s"],
+                                 peak_force_n=r["peak_force_n"], force_limit_n=r["force_limit_n"],
+                                 ticks=r["ticks"], path_length_m=r["path_length_m"])
+            yield TrialRow(campaign_id, r["point"], r["trial_index"], spec, result, r["error"])
