@@ -202,6 +202,64 @@ def _cmd_bench_accuracy(args: argparse.Namespace) -> int:
     return 0
 
 
+MAX_MISALIGN_M = 0.05
+MAX_MISALIGN_DEG = 10.0
+
+
+def _misalign(text: str) -> tuple[float, ...]:
+    """DX,DY,DZ,DROLL,DPITCH,DYAW in mm and degrees -> metres and radians."""
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) != 6:
+        raise argparse.ArgumentTypeError(f"expected 6 comma-separated values DX,DY,DZ,DROLL,DPITCH,DYAW, got {text!r}")
+    vals = [_finite(p) for p in parts]
+    return tuple(v / 1000.0 for v in vals[:3]) + tuple(math.radians(v) for v in vals[3:])
+
+
+def _check_start(misalign: tuple[float, ...]) -> None:
+    names = ("DX", "DY", "DZ", "DROLL", "DPITCH", "DYAW")
+    for name, v in zip(names[:3], misalign[:3]):
+        if abs(v) > MAX_MISALIGN_M:
+            raise UserError(f"--misalign {name} = {v * 1e3:g} mm: the arm cannot start that far off (at most "
+                            f"{MAX_MISALIGN_M * 1e3:g} mm)")
+    for name, v in zip(names[3:], misalign[3:]):
+        if abs(math.degrees(v)) > MAX_MISALIGN_DEG:
+            raise UserError(f"--misalign {name} = {math.degrees(v):g} deg: the arm cannot start that far off (at most "
+                            f"{MAX_MISALIGN_DEG:g} deg)")
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from .fixture import ReceptacleGeometry
+    from .runner import simulate
+    from .trees.registry import build_tree, load_params
+
+    params = load_params(args.config)
+    build_tree(args.tree, params)  # unknown names fail here, listing the known trees
+    if not (0.0 <= args.clearance_mm <= 50.0):
+        raise UserError(f"--clearance-mm must be between 0 and 50 mm, got {args.clearance_mm:g}")
+    _check_start(args.misalign)
+    rec = ReceptacleGeometry(clearance_m=args.clearance_mm / 1000.0, misalign=args.misalign)
+    out = simulate(args.tree, args.sim, rec, params, seed=args.seed)
+    result = out.as_json()
+    if args.json:
+        print(json.dumps(result))
+    else:
+        verdict = "inserted" if out.success else f"failed ({out.failure_mode})"
+        print(f"{args.tree} on {args.sim}: {verdict} after {out.sim_time_s:.1f} s simulated, {out.ticks} ticks; "
+              f"peak force {out.peak_force_n:.0f} N (limit {out.force_limit_n:.0f} N)")
+        print(f"  {out.detail}")
+    return 0
+
+
+def _cmd_tree_show(args: argparse.Namespace) -> int:
+    import py_trees
+
+    from .trees.registry import build_tree, load_params
+
+    root = build_tree(args.tree, load_params(args.config))
+    print(py_trees.display.unicode_tree(root, show_status=False))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="autoinsert", description=__doc__.splitlines()[0] if __doc__ else None)
     sub = p.add_subparsers(dest="command", required=True)
@@ -251,6 +309,24 @@ def build_parser() -> argparse.ArgumentParser:
     acc.add_argument("--seed", type=int, default=1)
     acc.add_argument("--json", action="store_true")
     acc.set_defaults(func=_cmd_bench_accuracy)
+
+    run = sub.add_parser("run", help="run one insertion on a simulator")
+    run.add_argument("tree", help="tree name (exploratory, direct)")
+    run.add_argument("--sim", choices=("kinematic", "pybullet"), default="kinematic")
+    run.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
+    run.add_argument("--clearance-mm", type=_finite, default=1.0, help="total clearance per axis [mm]")
+    run.add_argument("--misalign", type=_misalign, default=(0.0,) * 6, metavar="DX,DY,DZ,DROLL,DPITCH,DYAW",
+                     help="where the receptacle truly is vs. where the planner is told [mm, deg]")
+    run.add_argument("--config", default=None, help="tree parameters (YAML)")
+    run.add_argument("--json", action="store_true")
+    run.set_defaults(func=_cmd_run)
+
+    tree = sub.add_parser("tree", help="the insertion trees")
+    tsub = tree.add_subparsers(dest="tree_command", required=True)
+    show = tsub.add_parser("show", help="print a tree with its guards")
+    show.add_argument("tree")
+    show.add_argument("--config", default=None)
+    show.set_defaults(func=_cmd_tree_show)
 
     from .trials.commands import add_report, add_trials
 
