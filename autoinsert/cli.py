@@ -328,7 +328,10 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--config", default=None)
     show.set_defaults(func=_cmd_tree_show)
 
+    from .discrepancy.commands import add_discrepancy
     from .trials.commands import add_report, add_trials
+
+    add_discrepancy(sub)
 
     add_trials(sub)
     add_report(sub)

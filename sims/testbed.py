@@ -102,6 +102,8 @@ class TestbedConfig:
     wrist_seed: int = 7
     seed: int = 0
     noise: bool = True
+    # Hidden wrist-sensor errors (bias fx..tz [N, Nm], rotation vector of the sensor in its own axes [rad]).
+    wrist_errors: tuple[tuple[float, ...], tuple[float, float, float]] | None = None
 
     def __post_init__(self) -> None:
         payload_for(self.payload, self.model)  # unknown payload names fail here, with the list
@@ -328,6 +330,11 @@ class PybulletTestbed(LifecycleMachine):
         w_b = -kin.data.oMi[1].act(kin.data.f[1])
         base = np.concatenate([w_b.linear, w_b.angular])
         wrist = self._wrist_wrench(q, f_world)
+        sensed = wrist
+        if self.config.wrist_errors is not None:
+            bias, rotvec = self.config.wrist_errors
+            R = pin.exp3(np.asarray(rotvec, dtype=float))
+            sensed = np.concatenate([R.T @ wrist[:3], R.T @ wrist[3:]]) + np.asarray(bias, dtype=float)
         reading = resolver_reading(q, tau, self.config.errors)
         q_meas = quantize_resolver(reading, self.model.resolver_counts_per_rev)
         rng = self._rng
@@ -337,7 +344,7 @@ class PybulletTestbed(LifecycleMachine):
             tick=self._tick,
             q_rad=q_meas,
             base_wrench=base + self.config.base_noise.sample(rng),
-            wrist_bridges_v=self._wrist.bridges(wrist, rng),
+            wrist_bridges_v=self._wrist.bridges(sensed, rng),
             hydraulics_on=self._hydraulics_on,
         )
 
