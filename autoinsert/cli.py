@@ -310,6 +310,11 @@ def build_parser() -> argparse.ArgumentParser:
     acc.add_argument("--json", action="store_true")
     acc.set_defaults(func=_cmd_bench_accuracy)
 
+    from .perception.commands import add_bench_contact, add_calibrate_wrist
+
+    add_calibrate_wrist(csub)
+    add_bench_contact(bsub)
+
     run = sub.add_parser("run", help="run one insertion on a simulator")
     run.add_argument("tree", help="tree name (exploratory, direct)")
     run.add_argument("--sim", choices=("kinematic", "pybullet"), default="kinematic")
