@@ -1,0 +1,132 @@
+"""The pybullet backend of the Cartesian-arm seam: BSC+GEC position layer plus the calibrated wrist sensor.
+
+What the skills get here is built only from what the real system would have:
+the resolvers and base sensor (through the position layer), the wrist
+bridges through the hung-mass calibration identified on the testbed, the
+payload identified from free-space readings, and a GEC model fitted to a
+simulated theodolite log. The testbed's truth only sets the arm up (the arm
+starts truly at the believed hover pose) and judges the result.
+"""
+
+from __future__ import annotations
+
+import functools
+from contextlib import contextmanager
+from dataclasses import replace
+from typing import Callable, Iterator
+
+import numpy as np
+
+from autoinsert.fixture import ReceptacleGeometry, SeatCheck, seat_check
+from autoinsert.perception.wrist import GravityCompensator, WristCalibration
+from autoinsert.perception.wrist_experiment import calibrate_wrist, tool_in_sensor
+from autoinsert.robot.arm import ArmSample
+from autoinsert.robot.cartesian import PositionLayer
+from autoinsert.robot.gec import GECModel
+from autoinsert.robot.ik import solve_ik
+from autoinsert.robot.kinematics import Kinematics
+
+from .accuracy import absolute_accuracy
+from .kinematic import hover_pose
+from .testbed import PybulletTestbed, TestbedConfig, payload_for
+from .true_arm import true_model
+
+__all__ = ["TestbedArm", "testbed_arm", "default_wrist_calibration", "default_gec"]
+
+REFERENCE_READINGS = 50
+
+
+@functools.lru_cache(maxsize=1)
+def default_wrist_calibration() -> WristCalibration:
+    """The hung-mass calibration of the default testbed (identified once per process)."""
+    return calibrate_wrist(seed=0)
+
+
+@functools.lru_cache(maxsize=1)
+def default_gec() -> GECModel:
+    """GEC order 2 fitted to a simulated 400-pose theodolite log of the default testbed."""
+    return absolute_accuracy(400, 50, seed=1)[2]
+
+
+class TestbedArm:
+    """:class:`autoinsert.robot.arm.CartesianArm` over the pybullet testbed."""
+
+    __test__ = False
+
+    def __init__(self, testbed: PybulletTestbed, calibration: WristCalibration, gec: GECModel,
+                 controller: str = "bsc+gec") -> None:
+        self.testbed = testbed
+        self.layer = PositionLayer(testbed, controller, gec=gec, payload="plate")
+        self.period_s = testbed.period_s
+        self.calibration = calibration
+        assert calibration.payload is not None, "the wrist calibration must carry the identified payload"
+        self.compensator = GravityCompensator.for_model(calibration.payload)
+        T = tool_in_sensor()
+        self._tool_in_sensor = T
+        self._std = np.sqrt(np.diag(calibration.noise_model().covariance(1)))
+
+    def start(self) -> ArmSample:
+        state = self.layer.start()
+        bridges = []
+        for _ in range(REFERENCE_READINGS):  # a free-space reference before any contact
+            state = self.layer.tick()
+            bridges.append(state.wrist_bridges_v)
+        self.compensator.set_reference(self.calibration.read(np.array(bridges)), state.q_rad)
+        return self._sample(state)
+
+    def command(self, target: np.ndarray) -> None:
+        self.layer.command(target)
+
+    def hold(self) -> None:
+        self.layer.hold()
+
+    def at_goal(self) -> bool:
+        return self.layer.at_goal()
+
+    def tick(self) -> ArmSample:
+        return self._sample(self.layer.tick())
+
+    def _sample(self, state) -> ArmSample:  # type: ignore[no-untyped-def]
+        reading = self.calibration.read(state.wrist_bridges_v[None, :])
+        contact = self.compensator.contact_wrench(reading, state.q_rad).wrench
+        R, p = self._tool_in_sensor[:3, :3], self._tool_in_sensor[:3, 3]
+        F = R.T @ contact[:3]
+        M = R.T @ (contact[3:] - np.cross(p, contact[:3]))  # about the tool origin, tool axes
+        return ArmSample(state.t_s, state.tick, self.layer.tool_pose(), np.concatenate([F, M]), self._std,
+                         tuple(state.faults))
+
+
+def _start_joints(config: TestbedConfig, receptacle: ReceptacleGeometry) -> tuple[float, ...]:
+    """True joint angles with the plate at the believed hover pose (set-up, not control)."""
+    kin = Kinematics(true_model(config.model, config.errors), payload_for(config.payload, config.model))
+    q = solve_ik(kin, hover_pose(receptacle.nominal()), np.array([0.0, -0.6, 2.0, -1.35, 0.0, 0.0])).q_rad
+    return tuple(float(v) for v in q)
+
+
+@contextmanager
+def testbed_arm(receptacle: ReceptacleGeometry, *, seed: int = 0, controller: str = "bsc+gec",
+                release_s: float = 1.0) -> Iterator[tuple[TestbedArm, Callable[[], SeatCheck]]]:
+    """A configured, active testbed arm around the true ``receptacle``, and the judge of the result.
+
+    The judge releases the arm's push first (it holds where it is for
+    ``release_s``), then checks that the plate is seated.
+    """
+    base = TestbedConfig(receptacle=receptacle, seed=seed)
+    cfg = replace(base, q0_rad=_start_joints(base, receptacle))
+    tb = PybulletTestbed(cfg)
+    tb.configure()
+    tb.activate()
+    arm = TestbedArm(tb, default_wrist_calibration(), default_gec(), controller)
+
+    def judge() -> SeatCheck:
+        arm.hold()
+        for _ in range(int(release_s / tb.period_s)):
+            arm.tick()
+        truth = tb.truth()
+        assert truth.plate_pose_in_receptacle is not None
+        return seat_check(truth.plate_pose_in_receptacle, receptacle)
+
+    try:
+        yield arm, judge
+    finally:
+        tb.shutdown()
