@@ -238,7 +238,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise UserError(f"--clearance-mm must be between 0 and 50 mm, got {args.clearance_mm:g}")
     _check_start(args.misalign)
     rec = ReceptacleGeometry(clearance_m=args.clearance_mm / 1000.0, misalign=args.misalign)
-    out = simulate(args.tree, args.sim, rec, params, seed=args.seed)
+    from .review.commands import run_trace
+
+    with run_trace(args, rec) as trace:
+        out = simulate(args.tree, args.sim, rec, params, seed=args.seed, observers=trace.observers)
+        trace.outcome = out
     result = out.as_json()
     if args.json:
         print(json.dumps(result))
@@ -332,6 +336,11 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("tree")
     show.add_argument("--config", default=None)
     show.set_defaults(func=_cmd_tree_show)
+    from .review.commands import add_run_trace, add_trace, add_tree_show_formats
+
+    add_tree_show_formats(show)  # --format unicode|ascii|dot|svg|png|btcpp-xml, -o FILE
+    add_trace(sub)  # trace view / export / check
+    add_run_trace(run)  # run --trace FILE
 
     from .discrepancy.commands import add_discrepancy
     from .trials.commands import add_report, add_trials
