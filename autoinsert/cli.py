@@ -240,10 +240,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
     rec = ReceptacleGeometry(clearance_m=args.clearance_mm / 1000.0, misalign=args.misalign)
     from .review.commands import run_trace
 
-    with run_trace(args, rec) as trace:
-        out = simulate(args.tree, args.sim, rec, params, seed=args.seed, observers=trace.observers)
-        trace.outcome = out
-    result = out.as_json()
+    if args.robot == "vme":
+        if not args.link:
+            raise UserError("--robot vme needs --link (tcp://127.0.0.1:7600 for the emulator, vme:///dev/bus/vme for hardware)")
+        out, extra = _run_vme(args, rec, params)
+        result = out.as_json() | extra
+    else:
+        with run_trace(args, rec) as trace:
+            out = simulate(args.tree, args.sim, rec, params, seed=args.seed, observers=trace.observers)
+            trace.outcome = out
+        result = out.as_json()
     if args.json:
         print(json.dumps(result))
     else:
@@ -252,6 +258,35 @@ def _cmd_run(args: argparse.Namespace) -> int:
               f"peak force {out.peak_force_n:.0f} N (limit {out.force_limit_n:.0f} N)")
         print(f"  {out.detail}")
     return 0
+
+
+def _run_vme(args: argparse.Namespace, rec: object, params: object) -> tuple[object, dict[str, object]]:
+    """One insertion through the VME register path (emulator or hardware); the same layer and tree."""
+    from sims.testbed_arm import TestbedArm, default_gec, default_wrist_calibration
+
+    from .robot.vme import open_robot
+    from .runner import run_insertion
+
+    robot = open_robot(args.link)
+    if args.link.startswith("tcp://"):
+        from sims.vme_emulator import observer_judge
+
+        judge = observer_judge(args.link)
+    else:  # real hardware: a person judges, the tree's own verification is all the program has
+        from .fixture import SeatCheck
+
+        def judge() -> SeatCheck:
+            return SeatCheck(True, 0.0, 0.0, 0.0, "hardware: seated as far as VerifySeated can tell")
+
+    robot.configure()
+    robot.activate()
+    try:
+        arm = TestbedArm(robot, default_wrist_calibration(), default_gec())
+        out = run_insertion(args.tree, arm, rec, judge, params)  # type: ignore[arg-type]
+    finally:
+        robot.shutdown()
+    rep = robot.report()
+    return out, {k: rep[k] for k in ("transfers_per_tick_max", "deadline_misses", "compute_ms_p99")}
 
 
 def _cmd_tree_show(args: argparse.Namespace) -> int:
@@ -327,6 +362,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--misalign", type=_misalign, default=(0.0,) * 6, metavar="DX,DY,DZ,DROLL,DPITCH,DYAW",
                      help="where the receptacle truly is vs. where the planner is told [mm, deg]")
     run.add_argument("--config", default=None, help="tree parameters (YAML)")
+    run.add_argument("--robot", choices=("sim", "vme"), default="sim", help="a simulator, or the VME hardware link")
+    run.add_argument("--link", default=None, help="VME link URL with --robot vme (tcp://127.0.0.1:7600: the emulator)")
     run.add_argument("--json", action="store_true")
     run.set_defaults(func=_cmd_run)
 
@@ -341,6 +378,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_tree_show_formats(show)  # --format unicode|ascii|dot|svg|png|btcpp-xml, -o FILE
     add_trace(sub)  # trace view / export / check
     add_run_trace(run)  # run --trace FILE
+
+    from .robot.vme.commands import add_hw
+
+    add_hw(sub)
 
     from .discrepancy.commands import add_discrepancy
     from .trials.commands import add_report, add_trials

@@ -24,6 +24,7 @@ from autoinsert.robot.arm import ArmSample
 from autoinsert.robot.cartesian import PositionLayer
 from autoinsert.robot.gec import GECModel
 from autoinsert.robot.ik import solve_ik
+from autoinsert.robot.interface import RobotInterface
 from autoinsert.robot.kinematics import Kinematics
 
 from .accuracy import absolute_accuracy
@@ -49,15 +50,19 @@ def default_gec() -> GECModel:
 
 
 class TestbedArm:
-    """:class:`autoinsert.robot.arm.CartesianArm` over the pybullet testbed."""
+    """:class:`autoinsert.robot.arm.CartesianArm` over any robot interface (the testbed, or the VME link).
+
+    It uses only ``robot.read()``/``write()`` through the position layer, so
+    the same object drives the emulated or real arm over the VME link.
+    """
 
     __test__ = False
 
-    def __init__(self, testbed: PybulletTestbed, calibration: WristCalibration, gec: GECModel,
+    def __init__(self, robot: RobotInterface, calibration: WristCalibration, gec: GECModel,
                  controller: str = "bsc+gec") -> None:
-        self.testbed = testbed
-        self.layer = PositionLayer(testbed, controller, gec=gec, payload="plate")
-        self.period_s = testbed.period_s
+        self.robot = robot
+        self.layer = PositionLayer(robot, controller, gec=gec, payload="plate")
+        self.period_s = robot.period_s
         self.calibration = calibration
         assert calibration.payload is not None, "the wrist calibration must carry the identified payload"
         self.compensator = GravityCompensator.for_model(calibration.payload)
