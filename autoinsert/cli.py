@@ -12,6 +12,8 @@ import math
 import sys
 from typing import Callable, Sequence
 
+from .argtypes import finite_float
+
 __all__ = ["main", "UserError"]
 
 
@@ -19,14 +21,7 @@ class UserError(Exception):
     """A problem with what the user asked for; printed without a traceback, exit code 2."""
 
 
-def _finite(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
-    return v
+_finite = finite_float
 
 
 def _cmd_robot_fk(args: argparse.Namespace) -> int:

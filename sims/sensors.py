@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from autoinsert.perception.wrist import combination_matrix  # eq. 2-2, defined once, on the controller's side
 from autoinsert.robot.model import ModelError
 
 __all__ = [
@@ -28,22 +29,6 @@ def quantize_resolver(q_rad: np.ndarray, counts_per_rev: int) -> np.ndarray:
     """Angles as a resolver-to-digital converter reports them: whole counts of 2 pi / counts_per_rev."""
     step = 2.0 * math.pi / counts_per_rev
     return np.round(np.asarray(q_rad) / step) * step
-
-
-def combination_matrix() -> np.ndarray:
-    """The 6x8 map K of eq. 2-2 from bridges (Ah Av Bh Bv Ch Cv Dh Dv) to the combination vector.
-
-    Rows: Ch-Ah, Bh-Dh, Av+Bv+Cv+Dv, Av-Cv, Dv-Bv, Ah+Bh+Ch+Dh.
-    """
-    K = np.zeros((6, 8))
-    Ah, Av, Bh, Bv, Ch, Cv, Dh, Dv = range(8)
-    K[0, [Ch, Ah]] = [1, -1]
-    K[1, [Bh, Dh]] = [1, -1]
-    K[2, [Av, Bv, Cv, Dv]] = 1
-    K[3, [Av, Cv]] = [1, -1]
-    K[4, [Dv, Bv]] = [1, -1]
-    K[5, [Ah, Bh, Ch, Dh]] = 1
-    return K
 
 
 @dataclass(frozen=True)

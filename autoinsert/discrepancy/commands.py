@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from ..argtypes import finite_float
+
 __all__ = ["add_discrepancy", "run_discrepancy", "DiscrepancyError", "MIN_ROWS", "load_inputs"]
 
 MIN_ROWS = 30
@@ -26,18 +28,12 @@ _WRENCH = ("q1", "q2", "q3", "q4", "q5", "q6", "payload", "fx", "fy", "fz", "tx"
 _UNDERSTOOD = set(_POSE) | set(_WRENCH) | {"set", "t"}
 
 
+
 class DiscrepancyError(ValueError):
     """Bad input to the discrepancy workflow; the message says what and where."""
 
 
-def _fraction(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
-    return v
+_fraction = finite_float
 
 
 def add_discrepancy(subparsers: Any) -> argparse.ArgumentParser:
