@@ -227,7 +227,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .runner import simulate
     from .trees.registry import build_tree, load_params
 
-    params = load_params(args.config)
+    params = load_params(args.config, backend=args.sim if args.robot == "sim" else "pybullet")
     build_tree(args.tree, params)  # unknown names fail here, listing the known trees
     if not (0.0 <= args.clearance_mm <= 50.0):
         raise UserError(f"--clearance-mm must be between 0 and 50 mm, got {args.clearance_mm:g}")

@@ -20,7 +20,7 @@ from py_trees.common import Status
 
 from .fixture import ReceptacleGeometry, SeatCheck
 from .robot.arm import CartesianArm
-from .skills.context import KEYS, NAMESPACE, InsertionParams
+from .skills.context import KEYS, NAMESPACE, InsertionParams, backend_params
 from .trees.registry import build_tree
 from .trees.sensing import Sensing
 
@@ -119,15 +119,16 @@ def run_insertion(
     )
 
 
-def _params_from_json(config_json: str) -> InsertionParams:
-    return InsertionParams.from_mapping(json.loads(config_json) or None)
+def _params_from_json(config_json: str, sim: str | None = None) -> InsertionParams:
+    """The trial's tree parameters: its config over the defaults of backend ``sim``."""
+    return backend_params(sim, json.loads(config_json) or None)
 
 
 def run_trial(spec: "TrialSpecLike") -> "TrialResultLike":  # type: ignore[name-defined]  # noqa: F821
     """One campaign trial: a fresh simulated world for ``spec`` (see autoinsert.trials.spec)."""
     from .trials.spec import TrialResult
 
-    params = _params_from_json(spec.config_json)
+    params = _params_from_json(spec.config_json, spec.sim)
     rec = ReceptacleGeometry(clearance_m=spec.clearance_m, misalign=tuple(spec.misalign))
     out = simulate(spec.tree, spec.sim, rec, params, seed=spec.seed)
     return TrialResult(
@@ -142,14 +143,21 @@ def run_trial(spec: "TrialSpecLike") -> "TrialResultLike":  # type: ignore[name-
     )
 
 
-def simulate(tree: str, sim: str, receptacle: ReceptacleGeometry, params: InsertionParams, *, seed: int = 0,
-             observers: tuple[TickObserver, ...] = ()) -> InsertionOutcome:
-    """Build the ``sim`` backend around the true ``receptacle`` and run ``tree`` on it."""
+def simulate(tree: str, sim: str, receptacle: ReceptacleGeometry, params: InsertionParams | None = None, *,
+             seed: int = 0, observers: tuple[TickObserver, ...] = ()) -> InsertionOutcome:
+    """Build the ``sim`` backend around the true ``receptacle`` and run ``tree`` on it.
+
+    ``params`` None: that backend's defaults (:func:`autoinsert.skills.context.backend_params`).
+    """
+    if params is None:
+        params = backend_params(sim)
     if sim == "kinematic":
         from sims.kinematic import KinematicConfig, KinematicSim
         from .fixture import seat_check
 
         ksim = KinematicSim(KinematicConfig(receptacle=receptacle, seed=seed))
+        for obs in observers:  # trace recorders may record the true plate pose (evaluation only)
+            getattr(obs, "bind_truth", lambda truth: None)(ksim.plate_pose_in_receptacle)
         return run_insertion(tree, ksim, receptacle, lambda: seat_check(ksim.plate_pose_in_receptacle(), receptacle),
                              params, observers=observers)
     if sim == "pybullet":

@@ -2,13 +2,22 @@
 
 - The plate perfectly tracks the slew-limited commanded pose, except that it
   cannot sink into the fixture: a step that would penetrate deeper than
-  ``max_penetration_m`` is cut at first contact (bisection) and the rest of the
-  step is tried with its component into the contact normals removed (the plate
-  slides along the surface it touches).
-- python-fcl box intersections (plate, tubes, handle vs. floor and rails) give
-  the contact points and normals; the simulated contact force is the sum of
-  the contact normals scaled to a constant magnitude, plus friction mu = 0.2
-  opposing the motion, plus thesis Table 2 Gaussian noise.
+  ``max_penetration_m`` is cut at first contact and the rest of the step is
+  tried with its component into the contact normals removed (the plate slides
+  along the surface it touches). A blocked rotation stays blocked.
+- Penetration is the exact box-box penetration depth from the separating-axis
+  test (the 15 axes of two boxes), vectorised over every plate box against
+  every fixture box, and over many candidate poses at once: cutting a step at
+  first contact evaluates 16 fractions of it per call, twice (resolution 1/289
+  of a step, finer than a micrometre at the slew limit), instead of a serial
+  bisection. In the true receptacle's frame every fixture box is axis-aligned
+  and every plate box shares the plate's rotation, so the 15 axes are common
+  to all pairs.
+- python-fcl box intersections (plate, tubes, handle vs. floor and rails), for
+  the pairs the separating-axis test finds overlapping, give the contact
+  points and normals; the simulated contact force is the sum of the contact
+  normals scaled to a constant magnitude, plus friction mu = 0.2 opposing the
+  motion, plus thesis Table 2 Gaussian noise.
 - The true receptacle (``ReceptacleGeometry.misalign``) sits displaced from
   where the planner is told it is by the trial's random initial misalignment.
 
@@ -23,16 +32,17 @@ from dataclasses import dataclass, field
 
 import fcl
 import numpy as np
-import pinocchio as pin
 
 from autoinsert.fixture import ReceptacleGeometry, seat_check
 from autoinsert.robot.arm import ArmSample
-from autoinsert.robot.cartesian import SlewLimits, slew_step
+from autoinsert.robot.cartesian import SlewLimits
 from autoinsert.robot.ik import rpy_matrix
 from autoinsert.robot.model import ModelError, default_model
 from autoinsert.robot.urdf import Box
 
-__all__ = ["KinematicConfig", "KinematicSim", "Contact"]
+__all__ = ["KinematicConfig", "KinematicSim", "Contact", "box_depths"]
+
+_FRACTIONS = np.linspace(0.0, 1.0, 17)[1:]  # candidate fractions of a blocked step, per refinement round
 
 
 @dataclass(frozen=True)
@@ -55,6 +65,8 @@ class KinematicConfig:
             raise ModelError(f"KinematicConfig.friction: expected 0..2, got {self.friction!r}")
         if not (0 < self.max_penetration_m < 0.005):
             raise ModelError(f"KinematicConfig.max_penetration_m: expected (0, 5 mm), got {self.max_penetration_m!r}")
+        if not (0 < self.period_s <= 0.1 and math.isfinite(self.period_s)):
+            raise ModelError(f"KinematicConfig.period_s: expected (0, 0.1] s, got {self.period_s!r}")
 
 
 @dataclass(frozen=True)
@@ -76,6 +88,106 @@ def _objects(boxes: tuple[Box, ...]) -> list[tuple[str, fcl.CollisionObject, np.
     return out
 
 
+def _skew(w: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def _log3(R: np.ndarray) -> np.ndarray:
+    """Rotation vector of ``R`` (the inverse of :func:`_exp3`)."""
+    c = max(-1.0, min(1.0, (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) / 2.0))
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    angle = math.acos(c)
+    if angle < 1e-6:
+        return v / 2.0
+    if angle > math.pi - 1e-4:  # near a half turn: from the symmetric part
+        B = (R + np.eye(3)) / 2.0
+        axis = np.sqrt(np.clip(np.diag(B), 0.0, None))
+        k = int(np.argmax(axis))
+        axis = B[k] / axis[k]
+        axis /= np.linalg.norm(axis)
+        if np.dot(axis, v) < 0:
+            axis = -axis
+        return axis * angle
+    return v * (angle / (2.0 * math.sin(angle)))
+
+
+def _exp3_many(w: np.ndarray) -> np.ndarray:
+    """Rotation matrices (K, 3, 3) of rotation vectors ``w`` (K, 3) (Rodrigues)."""
+    theta = np.linalg.norm(w, axis=1)
+    small = theta < 1e-12
+    k = w / np.where(small, 1.0, theta)[:, None]
+    K = np.zeros((len(w), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
+    s, c = np.sin(theta)[:, None, None], (1.0 - np.cos(theta))[:, None, None]
+    return np.eye(3)[None] + s * K + c * (K @ K)
+
+
+def _exp3(w: np.ndarray) -> np.ndarray:
+    theta = float(np.linalg.norm(w))
+    if theta < 1e-12:
+        return np.eye(3)
+    K = _skew(w / theta)
+    return np.eye(3) + math.sin(theta) * K + (1.0 - math.cos(theta)) * (K @ K)
+
+
+def _axis_map() -> tuple[np.ndarray, np.ndarray]:
+    """(A, b) with the 15 separating axes (rows) = (A @ R.flatten() + b).reshape(15, 3), for a rotation R.
+
+    Rows 0-2: the fixed frame's axes e_k; 3-5: the rotated axes u_m (columns of
+    R); 6-14: e_k x u_m (k-major).
+    """
+    A = np.zeros((15, 3, 3, 3))
+    b = np.zeros((15, 3))
+    b[np.arange(3), np.arange(3)] = 1.0
+    for m in range(3):
+        for c in range(3):
+            A[3 + m, c, c, m] = 1.0
+    eps = np.zeros((3, 3, 3))
+    eps[0, 1, 2] = eps[1, 2, 0] = eps[2, 0, 1] = 1.0
+    eps[0, 2, 1] = eps[2, 1, 0] = eps[1, 0, 2] = -1.0
+    for k in range(3):
+        for m in range(3):
+            A[6 + 3 * k + m, :, :, m] += eps[:, k, :]  # (e_k x u)[c] = eps[c, k, j] R[j, m]
+    return A.reshape(45, 9), b.reshape(45)
+
+
+_AXES_A, _AXES_B = _axis_map()
+_DEGENERATE = 1e3  # added to the overlap along an axis that does not exist (parallel edges): never the minimum
+
+
+def _overlaps(R: np.ndarray, t: np.ndarray, centres: np.ndarray, halves: np.ndarray,
+              fixture_centres: np.ndarray, fixture_halves: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Overlaps (K, 15, P, F) along the 15 separating axes, and the unit axes (K, 15, 3)."""
+    K = len(R)
+    L = (R.reshape(K, 9) @ _AXES_A.T + _AXES_B).reshape(K, 15, 3)
+    norm = np.sqrt(np.einsum("kad,kad->ka", L, L))
+    degenerate = norm < 1e-9
+    L /= np.where(degenerate, 1.0, norm)[..., None]
+    rA = np.abs(L @ R) @ halves.T  # (K, 15, P)
+    rB = np.abs(L) @ fixture_halves.T  # (K, 15, F)
+    C = centres @ np.swapaxes(R, 1, 2) + t[:, None, :]  # (K, P, 3)
+    pc = L @ np.swapaxes(C, 1, 2)  # (K, 15, P)
+    pd = L @ fixture_centres.T  # (K, 15, F)
+    overlap = (rA + _DEGENERATE * degenerate[..., None])[..., :, None] + rB[..., None, :]
+    overlap -= np.abs(pd[..., None, :] - pc[..., :, None])
+    return overlap, L
+
+
+def box_depths(R: np.ndarray, t: np.ndarray, centres: np.ndarray, halves: np.ndarray,
+               fixture_centres: np.ndarray, fixture_halves: np.ndarray) -> np.ndarray:
+    """Separating-axis penetration depths of boxes sharing a rotation against axis-aligned boxes.
+
+    ``R`` (K, 3, 3) and ``t`` (K, 3) are K poses of a body made of boxes with
+    ``centres`` and ``halves`` (P, 3) in the body frame; the fixture boxes
+    (F, 3) are axis-aligned in the frame the poses are given in. Returns the
+    depth of every pair (K, P, F): positive when they overlap (the minimum
+    overlap over the 15 axes, which for two boxes is the penetration depth),
+    negative when apart (then a lower bound of minus the distance).
+    """
+    return _overlaps(R, t, centres, halves, fixture_centres, fixture_halves)[0].min(axis=1)
+
+
 class KinematicSim:
     """The kinematic backend: implements :class:`autoinsert.robot.arm.CartesianArm`."""
 
@@ -84,21 +196,22 @@ class KinematicSim:
         rec = self.config.receptacle
         self.period_s = self.config.period_s
         self._rng = np.random.default_rng(self.config.seed)
-        self._std = np.asarray(default_model().wrist_noise.stddev)
-        self._bias = np.asarray(default_model().wrist_noise.mean)
+        self._std = np.asarray(default_model().wrist_noise.stddev, dtype=float)
         self.true_receptacle_pose = rec.pose_in_base()
+        self._R_inv = np.linalg.inv(self.true_receptacle_pose)
         self._plate_in_tool = rec.plate.plate_in_tool()
         self._plate_objs = _objects(rec.plate.boxes_in_plate())
         self._fixture_objs = _objects(rec.boxes_in_receptacle())
-        centres, halves = [], []
-        for (name, obj, T), box in zip(self._fixture_objs, rec.boxes_in_receptacle()):
+        for (_, obj, T) in self._fixture_objs:
             W = self.true_receptacle_pose @ T
             obj.setTransform(fcl.Transform(W[:3, :3], W[:3, 3]))
-            centres.append(W[:3, 3])
-            halves.append(np.abs(W[:3, :3]) @ (np.asarray(box.size_m) / 2))
-        self._fixture_centre, self._fixture_half = np.array(centres), np.array(halves)
-        self._plate_half = np.array([np.asarray(b.size_m) / 2 for b in rec.plate.boxes_in_plate()])
-        self._plate_T = np.array([T for _, _, T in self._plate_objs])
+        if any(np.any(np.abs(T[:3, :3] - np.eye(3)) > 1e-12) for _, _, T in self._plate_objs + self._fixture_objs):
+            raise ModelError("KinematicSim: the plate's and the fixture's boxes must be axis-aligned in their frames")
+        # separating-axis data, in the true receptacle frame, of the plate expressed about the TOOL frame
+        self._centres = np.array([T[:3, 3] for _, _, T in self._plate_objs]) + self._plate_in_tool[:3, 3]
+        self._halves = np.array([np.asarray(b.size_m) / 2 for b in rec.plate.boxes_in_plate()])
+        self._fix_centres = np.array([T[:3, 3] for _, _, T in self._fixture_objs])
+        self._fix_halves = np.array([np.asarray(b.size_m) / 2 for b in rec.boxes_in_receptacle()])
         self._req = fcl.CollisionRequest(enable_contact=True, num_max_contacts=16)
         if start_pose is None:
             start_pose = hover_pose(rec.nominal())
@@ -106,23 +219,81 @@ class KinematicSim:
         self._set = self._tool.copy()
         self._goal = self._tool.copy()
         self._tick = 0
-        self._contacts: list[Contact] = self.contacts_at(self._tool)
         self._last_motion = np.zeros(3)
+        V = np.array([np.asarray(b.xyz_m) + np.asarray(b.size_m) / 2 * [sx, sy, sz]
+                      for b in rec.plate.boxes_in_plate() for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        self._r_max = float(np.max(np.linalg.norm(V + self._plate_in_tool[:3, 3], axis=1)))  # from the tool origin
+        self._gap, self._gap_pose = 0.0, None
+        self._cache_pose, self._cache_pairs = None, None
+        self._contacts: list[Contact] = []
+        self._contacts_pose: np.ndarray | None = None
+        self._contact_arrays = (np.zeros((0, 3)), np.zeros((0, 3)))
+        self._update_contacts()
 
     # ---------------------------------------------------------------- geometry
-    def contacts_at(self, tool_pose: np.ndarray) -> list[Contact]:
-        """fcl contacts of the plate at ``tool_pose`` with the true fixture.
+    def _in_receptacle(self, tools: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rotations and origins (K, 3, 3), (K, 3) of tool poses (K, 4, 4) in the true receptacle frame."""
+        X = self._R_inv @ tools
+        return X[:, :3, :3], X[:, :3, 3]
 
-        A vectorised bounding-box test first keeps fcl to the pairs that can touch.
+    def _pair_depths(self, tool_pose: np.ndarray) -> np.ndarray | None:
+        """Penetration depth of every plate box against every fixture box (P, F) at ``tool_pose``.
+
+        None when the plate cannot touch anything there: since the last full
+        evaluation it has moved less than its clearance then (every plate point
+        moves at most ``|dt| + angle * r_max``, and the separating-axis gap is a
+        lower bound of the distance), so no pair can overlap. The last result
+        is cached by pose.
         """
-        W = np.einsum("ij,njk->nik", tool_pose @ self._plate_in_tool, self._plate_T)  # (6, 4, 4)
-        half = np.einsum("nij,nj->ni", np.abs(W[:, :3, :3]), self._plate_half)  # (6, 3)
-        gap = np.abs(self._fixture_centre[None] - W[:, None, :3, 3]) - self._fixture_half[None] - half[:, None]
+        if self._cache_pose is not None and np.array_equal(tool_pose, self._cache_pose):
+            return self._cache_pairs
+        if self._gap > 0.0:
+            R = self._gap_pose[:3, :3].T @ tool_pose[:3, :3]
+            c = max(-1.0, min(1.0, (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) / 2.0))
+            d = tool_pose[:3, 3] - self._gap_pose[:3, 3]
+            if math.sqrt(float(d @ d)) + math.acos(c) * self._r_max < self._gap:
+                return None
+        R, t = self._in_receptacle(tool_pose[None])
+        pairs = box_depths(R, t, self._centres, self._halves, self._fix_centres, self._fix_halves)[0]
+        worst = float(pairs.max())
+        self._gap, self._gap_pose = (-worst, tool_pose.copy()) if worst < 0.0 else (0.0, None)
+        self._cache_pose, self._cache_pairs = tool_pose.copy(), pairs
+        return pairs
+
+    def _depths(self, tools: np.ndarray) -> np.ndarray:
+        """Deepest penetration (K,) of each of the tool poses (K, 4, 4); negative: clear of the fixture."""
+        R, t = self._in_receptacle(tools)
+        d = box_depths(R, t, self._centres, self._halves, self._fix_centres, self._fix_halves)
+        return d.reshape(len(tools), -1).max(axis=1)
+
+    def _depth(self, tool_pose: np.ndarray) -> float:
+        pairs = self._pair_depths(tool_pose)
+        return -self._gap if pairs is None else float(pairs.max())
+
+    def _normals(self, tool_pose: np.ndarray) -> list[np.ndarray]:
+        """Contact normals (base frame, into the plate) of the overlapping pairs: their separating-axis directions."""
+        R, t = self._in_receptacle(tool_pose[None])
+        overlap, L = _overlaps(R, t, self._centres, self._halves, self._fix_centres, self._fix_halves)
+        depth = overlap[0].min(axis=0)
+        C = self._centres @ R[0].T + t[0]
         out = []
-        for i, j in zip(*np.nonzero(np.all(gap <= 1e-3, axis=2))):
-            pname, pobj, _ = self._plate_objs[i]
+        for i, j in zip(*np.nonzero(depth > 0)):
+            n = L[0, int(np.argmin(overlap[0, :, i, j]))].copy()
+            if np.dot(C[i] - self._fix_centres[j], n) < 0:
+                n = -n
+            out.append(self.true_receptacle_pose[:3, :3] @ n)
+        return out
+
+    def _fcl_contacts(self, tool_pose: np.ndarray, pair_depths: np.ndarray | None) -> list[Contact]:
+        if pair_depths is None:
+            return []
+        W_plate = tool_pose @ self._plate_in_tool
+        out = []
+        for i, j in zip(*np.nonzero(pair_depths > 0)):
+            pname, pobj, T = self._plate_objs[i]
             fname, fobj, _ = self._fixture_objs[j]
-            pobj.setTransform(fcl.Transform(W[i, :3, :3], W[i, :3, 3]))
+            W = W_plate @ T
+            pobj.setTransform(fcl.Transform(W[:3, :3], W[:3, 3]))
             res = fcl.CollisionResult()
             if fcl.collide(pobj, fobj, self._req, res):
                 for c in res.contacts:
@@ -130,9 +301,10 @@ class KinematicSim:
                     out.append(Contact(np.asarray(c.pos), -np.asarray(c.normal), float(c.penetration_depth), pname, fname))
         return out
 
-    def _depth(self, tool_pose: np.ndarray) -> float:
-        cs = self.contacts_at(tool_pose)
-        return max((c.depth_m for c in cs), default=0.0)
+    def contacts_at(self, tool_pose: np.ndarray) -> list[Contact]:
+        """fcl contacts of the plate at ``tool_pose`` with the true fixture (separating-axis test first)."""
+        T = np.asarray(tool_pose, dtype=float)
+        return self._fcl_contacts(T, self._pair_depths(T))
 
     # ---------------------------------------------------------------- CartesianArm
     def start(self) -> ArmSample:
@@ -154,19 +326,23 @@ class KinematicSim:
         self._goal = self._tool.copy()
 
     def at_goal(self) -> bool:
-        return bool(np.allclose(self._set, self._goal, atol=1e-9))
+        return bool(np.max(np.abs(self._set - self._goal)) <= 1e-9)
 
     def tick(self) -> ArmSample:
         dt = self.period_s
         lim = self.config.slew
-        new_set = slew_step(self._set, self._goal, lim.linear_m_s * dt, lim.angular_rad_s * dt)
-        step = new_set[:3, 3] - self._set[:3, 3]
+        new_set = _slew(self._set, self._goal, lim.linear_m_s * dt, lim.angular_rad_s * dt)
+        moved = bool(np.any(new_set[:3, 3] != self._set[:3, 3]))
         self._set = new_set
         before = self._tool[:3, 3].copy()
-        self._tool = self._move_towards(self._tool, self._set)
-        self._last_motion = self._tool[:3, 3] - before if np.linalg.norm(step) > 0 else np.zeros(3)
+        if np.array_equal(new_set, self._tool):
+            self._tool = new_set.copy()
+        else:
+            self._tool = self._move_towards(self._tool, new_set)
+        self._last_motion = self._tool[:3, 3] - before if moved else np.zeros(3)
         # the set-point never runs away from a blocked plate (position control would wind up)
-        self._set = self._tool.copy() if not np.allclose(self._tool, self._set, atol=1e-9) else self._set
+        if np.max(np.abs(self._tool - self._set)) > 1e-9:
+            self._set = self._tool.copy()
         self._tick += 1
         return self._sample()
 
@@ -182,57 +358,68 @@ class KinematicSim:
         tol = self.config.max_penetration_m
         if self._depth(target) <= tol:
             return target
-        turning = float(np.linalg.norm(pin.log3(current[:3, :3].T @ target[:3, :3]))) > 1e-12
+        w = _log3(current[:3, :3].T @ target[:3, :3])
+        turning = float(np.linalg.norm(w)) > 1e-12
         if self._contacts and not turning:  # resting on something already: slide along it
             slide = _without_normal_motion(current, target, [c.normal for c in self._contacts])
             if self._depth(slide) <= tol:
                 return slide
         lo, hi = 0.0, 1.0
-        for _ in range(12):
-            mid = (lo + hi) / 2
-            if self._depth(_interp(current, target, mid)) <= tol:
-                lo = mid
-            else:
-                hi = mid
-        reached = _interp(current, target, lo)
+        for _ in range(2):  # two rounds of 16 fractions: the first blocked one and the last free one before it
+            s = lo + (hi - lo) * _FRACTIONS
+            ok = self._depths(_interp_many(current, target, w, s)) <= tol
+            bad = np.nonzero(~ok)[0]
+            first_bad = int(bad[0]) if bad.size else len(s)
+            if first_bad < len(s):
+                hi = float(s[first_bad])
+            lo = float(s[first_bad - 1]) if first_bad > 0 else lo
+        reached = _interp_many(current, target, w, np.array([lo]))[0]
         rest = reached.copy()
         rest[:3, 3] = target[:3, 3]  # the translation still to go, at the rotation reached
-        normals = [c.normal for c in self.contacts_at(_interp(current, target, hi))]
+        normals = self._normals(_interp_many(current, target, w, np.array([hi]))[0])
         slide = _without_normal_motion(reached, rest, normals)
         return slide if self._depth(slide) <= tol else reached
 
     def _sample(self) -> ArmSample:
-        self._contacts = self.contacts_at(self._tool)
+        self._update_contacts()
         wrench = self._contact_wrench(self._contacts)
         if self.config.noise:
             wrench = wrench + self._rng.normal(0.0, 1.0, 6) * self._std
         return ArmSample(self._tick * self.period_s, self._tick, self._tool.copy(), wrench, self._std.copy())
 
+    def _update_contacts(self) -> None:
+        """The contacts at the plate's pose (kept while it does not move)."""
+        if self._contacts_pose is not None and np.array_equal(self._tool, self._contacts_pose):
+            return
+        self._contacts = self._fcl_contacts(self._tool, self._pair_depths(self._tool))
+        self._contacts_pose = self._tool.copy()
+        if self._contacts:
+            self._contact_arrays = (np.array([c.normal for c in self._contacts]),
+                                    np.array([c.point_m for c in self._contacts]))
+
     def _contact_wrench(self, contacts: list[Contact]) -> np.ndarray:
         """Constant-magnitude normal force shared over the contacts, friction against the motion; tool frame."""
         if not contacts:
             return np.zeros(6)
-        F_total = self.config.force_n
-        per = F_total / len(contacts)
+        per = self.config.force_n / len(contacts)
+        N, r = self._contact_arrays
+        r = r - self._tool[:3, 3]
+        f = per * N
         motion = self._last_motion
-        tool = self._tool
-        f_base = np.zeros(3)
-        m_base = np.zeros(3)
-        for c in contacts:
-            f = per * c.normal
-            tang = motion - np.dot(motion, c.normal) * c.normal
-            if np.linalg.norm(tang) > 1e-9:
-                f = f - self.config.friction * per * tang / np.linalg.norm(tang)
-            r = c.point_m - tool[:3, 3]
-            f_base += f
-            m_base += np.cross(r, f)
-        R = tool[:3, :3]
-        return np.concatenate([R.T @ f_base, R.T @ m_base])
+        if motion.any():
+            tang = motion[None, :] - (N @ motion)[:, None] * N
+            tn = np.sqrt(np.einsum("ij,ij->i", tang, tang))
+            sliding = tn > 1e-9
+            f[sliding] -= self.config.friction * per * tang[sliding] / tn[sliding, None]
+        f_base = f.sum(axis=0)
+        m = r[:, [1, 2, 0]] * f[:, [2, 0, 1]] - r[:, [2, 0, 1]] * f[:, [1, 2, 0]]  # r x f, row by row
+        R = self._tool[:3, :3]
+        return np.concatenate([f_base @ R, m.sum(axis=0) @ R])
 
     # ---------------------------------------------------------------- truth
     def plate_pose_in_receptacle(self) -> np.ndarray:
         """True plate pose in the true receptacle frame (evaluation only)."""
-        return np.linalg.inv(self.true_receptacle_pose) @ self._tool @ self._plate_in_tool
+        return self._R_inv @ self._tool @ self._plate_in_tool
 
     def seated(self) -> bool:
         return seat_check(self.plate_pose_in_receptacle(), self.config.receptacle).seated
@@ -249,6 +436,27 @@ def hover_pose(receptacle: ReceptacleGeometry, height_m: float = 0.06) -> np.nda
     return receptacle.pose_in_base() @ T
 
 
+def _slew(current: np.ndarray, goal: np.ndarray, max_linear_m: float, max_angle_rad: float) -> np.ndarray:
+    """``robot.cartesian.slew_step`` (the same maths, without pinocchio objects)."""
+    dp = goal[:3, 3] - current[:3, 3]
+    dist = math.sqrt(float(dp @ dp))
+    Rrel = current[:3, :3].T @ goal[:3, :3]
+    c = (Rrel[0, 0] + Rrel[1, 1] + Rrel[2, 2] - 1.0) / 2.0
+    if dist <= max_linear_m and c >= math.cos(max_angle_rad):  # within one step: there already
+        return goal.copy()
+    w = _log3(Rrel)
+    ang = math.sqrt(float(w @ w))
+    frac = 1.0
+    if dist > max_linear_m:
+        frac = min(frac, max_linear_m / dist)
+    if ang > max_angle_rad:
+        frac = min(frac, max_angle_rad / ang)
+    out = np.eye(4)
+    out[:3, 3] = current[:3, 3] + frac * dp
+    out[:3, :3] = current[:3, :3] @ _exp3(frac * w)
+    return out
+
+
 def _without_normal_motion(current: np.ndarray, target: np.ndarray, normals: list[np.ndarray]) -> np.ndarray:
     """``target`` with the translation into any of the contact ``normals`` removed (rotation kept)."""
     rest = target[:3, 3] - current[:3, 3]
@@ -261,11 +469,12 @@ def _without_normal_motion(current: np.ndarray, target: np.ndarray, normals: lis
     return out
 
 
-def _interp(a: np.ndarray, b: np.ndarray, s: float) -> np.ndarray:
-    """The pose a fraction ``s`` of the way from ``a`` to ``b`` (translation and rotation together)."""
-    out = np.eye(4)
-    out[:3, 3] = a[:3, 3] + s * (b[:3, 3] - a[:3, 3])
-    out[:3, :3] = a[:3, :3] @ pin.exp3(s * pin.log3(a[:3, :3].T @ b[:3, :3]))
+def _interp_many(a: np.ndarray, b: np.ndarray, w: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """The poses (K, 4, 4) fractions ``s`` (K,) of the way from ``a`` to ``b``; ``w`` = log3(Ra^T Rb)."""
+    out = np.zeros((len(s), 4, 4))
+    out[:, 3, 3] = 1.0
+    out[:, :3, 3] = a[:3, 3] + s[:, None] * (b[:3, 3] - a[:3, 3])
+    out[:, :3, :3] = a[:3, :3] @ _exp3_many(s[:, None] * w[None, :])
     return out
 
 

@@ -5,9 +5,18 @@ blackboard, moves the arm's goal a little and returns RUNNING until its
 contact condition holds. ``terminate()`` stops motion whenever a skill is
 interrupted or fails (a guard, a timeout, a failure), so the strong arm never
 keeps pushing on its own.
+
+Contact-seeking motion is commanded one small step per tick *from where the
+plate is* (the arm's believed tool pose), never accumulated on a set-point
+that could run away from a blocked plate. That gives the skills two honest
+contact signals: the wrench the wrist sensor reads, and whether the plate
+followed the last step (:meth:`ArmSkill.followed`): a plate stopped by a
+surface does not move the way it was told to.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import py_trees
@@ -16,9 +25,11 @@ from py_trees.common import Access, Status
 from ..fixture import ReceptacleGeometry
 from ..robot.arm import ArmSample, CartesianArm
 from ..robot.cartesian import TargetError
-from .context import KEYS, NAMESPACE, InsertionParams, plate_pose_in, tool_target
+from .context import KEYS, NAMESPACE, InsertionParams, edge_heading
 
-__all__ = ["ArmSkill"]
+__all__ = ["ArmSkill", "Z"]
+
+Z = np.array([0.0, 0.0, 1.0])
 
 
 class ArmSkill(py_trees.behaviour.Behaviour):
@@ -34,6 +45,15 @@ class ArmSkill(py_trees.behaviour.Behaviour):
             self.bb.register_key(key=key, access=Access.READ)
         for key in (KEYS.BELIEF, KEYS.COMMAND, KEYS.PHASE, KEYS.FAILURE, KEYS.WORKSPACE_OK):
             self.bb.register_key(key=key, access=Access.WRITE)
+        self._B_seen: np.ndarray | None = None
+        self._now_sample: object = None
+        self._now_B: object = None
+        self._now_value: tuple = ()
+        self._B_inv = np.eye(4)
+        self._tool_from_plate = np.eye(4)
+        self._plate_in_tool = np.eye(4)
+        self._last_step: tuple[np.ndarray, float] | None = None  # (translation, turn about the vertical) last commanded
+        self._prev_P: np.ndarray | None = None
 
     def setup(self, **kwargs: object) -> None:
         arm = kwargs.get("arm")
@@ -42,41 +62,92 @@ class ArmSkill(py_trees.behaviour.Behaviour):
             raise KeyError(f"{self.name}: setup() needs arm= and receptacle=")
         self.arm = arm  # type: ignore[assignment]
         self.receptacle = receptacle  # type: ignore[assignment]
+        self._plate_in_tool = self.receptacle.plate.plate_in_tool()  # type: ignore[union-attr]
+        self._tool_from_plate = np.linalg.inv(self._plate_in_tool)
         params = kwargs.get("params")
         if isinstance(params, InsertionParams):
             self.params = params
 
+    @property
+    def dt(self) -> float:
+        """The arm's control period [s]: one tick."""
+        return float(getattr(self.arm, "period_s", 0.01))
+
     # -- sensing ----------------------------------------------------------------------------
     @property
     def sample(self) -> ArmSample:
-        return self.bb.get(KEYS.SAMPLE)
+        return getattr(self.bb, KEYS.SAMPLE)
 
     @property
     def belief(self) -> np.ndarray:
-        return self.bb.get(KEYS.BELIEF)
+        return getattr(self.bb, KEYS.BELIEF)
+
+    def _belief_inv(self) -> np.ndarray:
+        B = self.belief
+        if B is not self._B_seen:
+            self._B_inv = np.linalg.inv(B)
+            self._B_seen = B  # held, so its identity cannot be reused by another array
+        return self._B_inv
 
     def set_belief(self, B: np.ndarray) -> None:
         self.bb.set(KEYS.BELIEF, np.asarray(B, dtype=float).copy())
 
+    def _now(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """This tick's plate pose, tool rotation and tool origin (believed frame) and wrench, computed once."""
+        sample, B = self.sample, self.belief
+        if sample is not self._now_sample or B is not self._now_B:
+            tool = sample.tool_pose
+            Binv = self._belief_inv()
+            P = Binv @ tool @ self._plate_in_tool
+            R = Binv[:3, :3] @ tool[:3, :3]
+            self._now_value = (P, R, Binv[:3, :3] @ tool[:3, 3] + Binv[:3, 3], getattr(self.bb, KEYS.WRENCH))
+            self._now_sample, self._now_B = sample, B
+        return self._now_value
+
     def plate_pose(self) -> np.ndarray:
         """The plate pose the arm believes, in the believed receptacle frame."""
-        assert self.receptacle is not None
-        return plate_pose_in(self.belief, self.sample.tool_pose, self.receptacle)
+        return self._now()[0].copy()
 
     def force_B(self) -> np.ndarray:
         """Averaged contact force on the plate [N], in the believed receptacle axes."""
-        w = self.bb.get(KEYS.WRENCH)
-        R = self.belief[:3, :3].T @ self.sample.tool_pose[:3, :3]
+        _, R, _, w = self._now()
         return R @ w[:3]
 
     def moment_B_about(self, point_B: np.ndarray) -> np.ndarray:
         """Averaged contact moment [Nm] about ``point_B`` (believed frame), in believed axes."""
-        w = self.bb.get(KEYS.WRENCH)
-        tool = self.sample.tool_pose
-        R = self.belief[:3, :3].T @ tool[:3, :3]
-        origin_B = (np.linalg.inv(self.belief) @ np.append(tool[:3, 3], 1.0))[:3]
+        _, R, origin_B, w = self._now()
         F, M = R @ w[:3], R @ w[3:]
         return M + np.cross(origin_B - point_B, F)
+
+    def followed(self, P: np.ndarray, axis: int | None = None, min_fraction: float = 0.3) -> bool | None:
+        """Did the plate (now at ``P``) follow the last :meth:`step`?
+
+        With ``axis`` (0-2), along that axis of the believed frame; with None,
+        the last turn about the vertical. None when no such motion was
+        commanded last tick. A plate that moved less than ``min_fraction`` of
+        the step was stopped by something.
+        """
+        if self._last_step is None or self._prev_P is None:
+            return None
+        d, turn = self._last_step
+        if axis is None:
+            if turn == 0.0:
+                return None
+            got = (edge_heading(P[:3, :3]) - edge_heading(self._prev_P[:3, :3])) * math.copysign(1.0, turn)
+            return bool(got >= min_fraction * abs(turn))
+        if d[axis] == 0.0:
+            return None
+        return bool((P[axis, 3] - self._prev_P[axis, 3]) * math.copysign(1.0, d[axis]) >= min_fraction * abs(d[axis]))
+
+    def press(self, axes: tuple[int, ...]) -> np.ndarray:
+        """A creep (believed frame) towards ``-axis`` for each of ``axes`` whose surface is not felt pushing back:
+        contact is kept, never forced deeper than it already is."""
+        F = self.force_B()
+        d = np.zeros(3)
+        for k in axes:
+            if F[k] < 0.5 * self.params.touch_force_n:
+                d[k] = -self.params.creep_m
+        return d
 
     # -- motion -----------------------------------------------------------------------------
     def command_plate(self, P_B: np.ndarray) -> None:
@@ -85,8 +156,9 @@ class ArmSkill(py_trees.behaviour.Behaviour):
         A pose the arm refuses (outside the workspace or the joint limits) is
         not an exception here: the arm holds, and the workspace guard fails the tree.
         """
-        assert self.arm is not None and self.receptacle is not None
-        T = tool_target(self.belief, P_B, self.receptacle)
+        assert self.arm is not None
+        T = self.belief @ P_B @ self._tool_from_plate
+        self._last_step = None
         try:
             self.arm.command(T)
         except TargetError as exc:
@@ -95,7 +167,23 @@ class ArmSkill(py_trees.behaviour.Behaviour):
             self.bb.set(KEYS.FAILURE, "fault")
             self.feedback_message = str(exc)
             return
-        self.bb.set(KEYS.COMMAND, T)
+        setattr(self.bb, KEYS.COMMAND, T)
+
+    def step(self, P: np.ndarray, translation: np.ndarray, turn_rad: float = 0.0,
+             about: np.ndarray | None = None) -> None:
+        """Command one tick's motion from the plate's pose ``P``: a turn about the vertical through ``about``, then
+        ``translation`` (believed frame). :meth:`followed` checks it next tick."""
+        cmd = P.copy()
+        if turn_rad:
+            c, s = math.cos(turn_rad), math.sin(turn_rad)
+            Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            p = about if about is not None else P[:3, 3]
+            cmd[:3, :3] = Rz @ P[:3, :3]
+            cmd[:3, 3] = p + Rz @ (P[:3, 3] - p)
+        cmd[:3, 3] += translation
+        self.command_plate(cmd)
+        self._last_step = (np.asarray(translation, dtype=float).copy(), float(turn_rad))
+        self._prev_P = P.copy()
 
     def phase(self, text: str) -> None:
         self.bb.set(KEYS.PHASE, f"{self.name}: {text}")
@@ -104,7 +192,14 @@ class ArmSkill(py_trees.behaviour.Behaviour):
         """Leave ``mode`` (a failure word) and a reason on the blackboard and fail."""
         self.bb.set(KEYS.FAILURE, mode)
         self.feedback_message = why
+        if self.arm is not None:
+            self.arm.hold()
         return Status.FAILURE
+
+    def hold(self) -> None:
+        if self.arm is not None:
+            self.arm.hold()
+        self._last_step = None
 
     def terminate(self, new_status: Status) -> None:
         if new_status in (Status.INVALID, Status.FAILURE) and self.arm is not None:

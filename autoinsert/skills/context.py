@@ -9,7 +9,7 @@ arm is commanded in tool poses, ``tool = B . P . inv(plate_in_tool)``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 import pinocchio as pin
@@ -19,6 +19,8 @@ from ..robot.model import ModelError
 
 __all__ = [
     "InsertionParams",
+    "KINEMATIC_SPEEDS",
+    "backend_params",
     "KEYS",
     "NAMESPACE",
     "rotation_about",
@@ -28,6 +30,11 @@ __all__ = [
     "lowest_corner",
     "extreme_below",
     "extreme_point_below",
+    "points_below",
+    "lowest_z",
+    "face_heading",
+    "edge_heading",
+    "floor_frame",
 ]
 
 NAMESPACE = "/insertion"
@@ -52,24 +59,39 @@ class KEYS:
 
 @dataclass(frozen=True)
 class InsertionParams:
-    """Tunable parameters of the insertion trees (lengths m, angles deg, forces N, speeds m/s, times s)."""
+    """Tunable parameters of the insertion trees (lengths m, angles deg, forces N, speeds m/s, times s).
 
-    roll_deg: float = 3.0  # approach tilt raising the plate's +y end
-    pitch_deg: float = 6.0  # approach tilt raising the plate's +x side
-    flat_roll_deg: float = 1.5  # roll kept while squaring finely: the whole long edge below the rail top
-    flat_pitch_deg: float = 1.5  # pitch kept while squaring finely
-    corner_inset_m: float = 0.040  # where the low corner first lands, inside the believed corner
-    approach_height_m: float = 0.030  # corner height above the believed floor before descending
+    The speeds are those of contact-seeking motion; free-space moves go at the
+    arm's slew limits. :data:`KINEMATIC_SPEEDS` are the faster defaults the
+    kinematic backend runs with (see :func:`backend_params`).
+    """
+
+    roll_deg: float = 3.0  # approach tilt raising the plate's +y end (above the +y rails, whatever the floor's roll)
+    pitch_deg: float = 6.0  # approach tilt raising the plate's +x side (above the +x rails)
+    yaw_bias_deg: float = 2.5  # approach yaw turning the far end of the long edge away from the x rail
+    corner_inset_m: float = 0.040  # where the low corner first lands, inside the believed x rail
+    corner_inset_y_m: float = 0.045  # ... and inside the believed y rail
+    approach_height_m: float = 0.045  # corner height above the believed floor before descending
+    floor_probe_m: float = 0.020  # the floor is touched again this far along x and along y (its tilt)
+    free_speed_m_s: float = 0.020  # moving towards a contact that cannot be nearer than the search margin
+    # how far a surface may be from where the initial belief puts it, at the corner (misalignment bounds:
+    # x 10 mm + 2 deg yaw x 0.51 m, y 10 mm + 2 deg x 0.19 m, z 5 mm + 1 deg x 0.51 m + 1 deg x 0.19 m)
+    search_margin_x_m: float = 0.030
+    search_margin_y_m: float = 0.020
+    search_margin_z_m: float = 0.020
     approach_speed_m_s: float = 0.010
     slide_speed_m_s: float = 0.010
     rotate_speed_deg_s: float = 1.0
+    touch_speed_m_s: float = 0.0005  # the slow end of a touch that measures a floor height
+    probe_speed_m_s: float = 0.005  # verification probes
+    creep_m: float = 0.00002  # per tick, into a surface that is to stay touched (the plate follows it)
     touch_force_n: float = 15.0
-    light_force_n: float = 8.0  # kept while sliding: well below the touch threshold, above the noise
-    rail_force_n: float = 15.0
-    moment_flush_nm: float = 10.0  # moment change about the pivot that says a second contact appeared
+    rail_force_n: float = 25.0  # above the floor's sliding friction (0.2 x 50 N) and the noise
     force_limit_n: float = 400.0
     max_descent_m: float = 0.060
-    max_slide_m: float = 0.080
+    max_slide_m: float = 0.110
+    max_square_deg: float = 6.0  # squaring turns at most this far before it gives up (yaw bias + misalignment)
+    lift_clearance_m: float = 0.005  # the lowest point clears the rail tops by this before levelling
     max_attempts: int = 3
     average_window: int = 10  # wrench readings averaged for decisions
     phase_timeout_s: float = 60.0
@@ -80,20 +102,28 @@ class InsertionParams:
         limits = {
             "roll_deg": (0.2, 10.0),
             "pitch_deg": (0.2, 15.0),
-            "flat_roll_deg": (0.0, 10.0),
-            "flat_pitch_deg": (0.0, 15.0),
+            "yaw_bias_deg": (0.0, 10.0),
             "corner_inset_m": (0.0, 0.1),
+            "corner_inset_y_m": (0.0, 0.15),
             "approach_height_m": (0.0, 0.1),
+            "floor_probe_m": (0.005, 0.1),
+            "free_speed_m_s": (1e-4, 0.1),
+            "search_margin_x_m": (0.0, 0.2),
+            "search_margin_y_m": (0.0, 0.2),
+            "search_margin_z_m": (0.0, 0.2),
             "approach_speed_m_s": (1e-4, 0.1),
             "slide_speed_m_s": (1e-4, 0.1),
             "rotate_speed_deg_s": (0.01, 10.0),
+            "touch_speed_m_s": (1e-5, 0.01),
+            "probe_speed_m_s": (1e-4, 0.05),
+            "creep_m": (0.0, 0.0005),
             "touch_force_n": (1.0, 200.0),
-            "light_force_n": (1.0, 300.0),
             "rail_force_n": (1.0, 300.0),
-            "moment_flush_nm": (0.1, 100.0),
             "force_limit_n": (20.0, 5000.0),
             "max_descent_m": (0.005, 0.3),
             "max_slide_m": (0.005, 0.5),
+            "max_square_deg": (0.5, 20.0),
+            "lift_clearance_m": (0.001, 0.05),
             "max_attempts": (1, 20),
             "average_window": (1, 500),
             "phase_timeout_s": (1.0, 3600.0),
@@ -108,21 +138,43 @@ class InsertionParams:
         for name in ("max_attempts", "average_window"):
             if not isinstance(getattr(self, name), int):
                 raise ModelError(f"InsertionParams.{name}: expected an integer, got {getattr(self, name)!r}")
-        if self.force_limit_n <= max(self.light_force_n, self.touch_force_n, self.rail_force_n):
+        if self.force_limit_n <= max(self.touch_force_n, self.rail_force_n):
             raise ModelError(f"InsertionParams.force_limit_n: {self.force_limit_n:g} N must exceed the working forces")
 
     @classmethod
-    def from_mapping(cls, raw: object) -> "InsertionParams":
-        """Parameters from a parsed config file; unknown keys are refused with the list of known ones."""
+    def from_mapping(cls, raw: object, base: "InsertionParams | None" = None) -> "InsertionParams":
+        """Parameters from a parsed config file, over ``base`` (default: the defaults); unknown keys are
+        refused with the list of known ones."""
+        start = base if base is not None else cls()
         if raw is None:
-            return cls()
+            return start
         if not isinstance(raw, dict):
             raise ModelError(f"tree parameters must be a mapping, got {type(raw).__name__}")
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(raw) - known)
         if unknown:
             raise ModelError(f"unknown tree parameter {unknown[0]!r}; known: {', '.join(sorted(known))}")
-        return cls(**raw)
+        return replace(start, **raw)
+
+
+#: The kinematic backend's defaults: contact-seeking speeds raised to half the arm's slew limits (50 mm/s,
+#: 0.1 rad/s), moves that cannot meet anything at the slew limit. The kinematic simulator has no impact dynamics (a blocked step is cut at first contact, the
+#: force has a constant magnitude), so the faster speeds change no contact outcome it can model; on the
+#: dynamic (pybullet) testbed and on hardware the conservative :class:`InsertionParams` defaults apply.
+KINEMATIC_SPEEDS: dict[str, float] = {
+    "free_speed_m_s": 0.050,
+    "approach_speed_m_s": 0.025,
+    "slide_speed_m_s": 0.025,
+    "rotate_speed_deg_s": 3.0,
+    "probe_speed_m_s": 0.010,
+}
+
+
+def backend_params(sim: str | None, raw: object = None) -> InsertionParams:
+    """The tree parameters for backend ``sim`` ("kinematic", "pybullet", or None for the plain defaults),
+    with the config mapping ``raw`` (if any) applied over that backend's defaults."""
+    base = InsertionParams(**KINEMATIC_SPEEDS) if sim == "kinematic" else InsertionParams()
+    return InsertionParams.from_mapping(raw, base)
 
 
 def rotation_about(axis: np.ndarray, angle_rad: float) -> np.ndarray:
@@ -156,57 +208,119 @@ def lowest_corner(receptacle: ReceptacleGeometry) -> np.ndarray:
     return np.array([-p.width_m / 2, -p.length_m / 2, 0.0])
 
 
-def _box_vertices(receptacle: ReceptacleGeometry) -> np.ndarray:
-    out = []
-    for b in receptacle.plate.boxes_in_plate():
-        if b.name == "handle":
-            continue
-        h = np.asarray(b.size_m) / 2
-        for sx in (-1, 1):
-            for sy in (-1, 1):
-                for sz in (-1, 1):
-                    out.append(np.asarray(b.xyz_m) + h * [sx, sy, sz])
-    return np.array(out)
+_GEOMETRY: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
 
-_EDGE_POINTS: dict[int, np.ndarray] = {}
-
-
-def _edge_points(receptacle: ReceptacleGeometry) -> np.ndarray:
-    """Points along every edge of the plate's boxes (handle excluded), 64 per edge, plate frame; cached."""
+def _plate_geometry(receptacle: ReceptacleGeometry) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Vertices (n, 3) of the plate's boxes (handle excluded, plate frame) and their edges (index pairs a, b); cached."""
     key = hash(receptacle.plate)
-    if key not in _EDGE_POINTS:
-        pts = []
-        for box in _box_vertices(receptacle).reshape(-1, 8, 3):
+    if key not in _GEOMETRY:
+        verts, a, b = [], [], []
+        for box in receptacle.plate.boxes_in_plate():
+            if box.name == "handle":
+                continue
+            h = np.asarray(box.size_m) / 2
+            base = len(verts)
+            corners = [np.asarray(box.xyz_m) + h * [sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
+            verts.extend(corners)
             for i in range(8):
                 for j in range(i + 1, 8):
-                    if np.count_nonzero(np.abs(box[i] - box[j]) > 1e-12) == 1:
-                        pts.append(np.linspace(box[i], box[j], 64))
-        _EDGE_POINTS[key] = np.concatenate(pts)
-    return _EDGE_POINTS[key]
+                    if bin(i ^ j).count("1") == 1:  # differ in one coordinate: an edge
+                        a.append(base + i)
+                        b.append(base + j)
+        _GEOMETRY[key] = (np.array(verts), np.array(a), np.array(b))
+    return _GEOMETRY[key]
+
+
+def points_below(P: np.ndarray, receptacle: ReceptacleGeometry, z_max_m: float) -> np.ndarray:
+    """Where the plate at ``P`` can touch anything below the height ``z_max_m`` (frame of ``P``).
+
+    The part of a box below a horizontal plane is a convex polytope; its
+    extreme points are the box's vertices below the plane and the points where
+    its edges cross the plane. Returns those points (k, 3) for all of the
+    plate's boxes (the handle is above everything it could meet).
+    """
+    V, a, b = _plate_geometry(receptacle)
+    W = V @ P[:3, :3].T + P[:3, 3]
+    z = W[:, 2]
+    za, zb = z[a], z[b]
+    cross = (za - z_max_m) * (zb - z_max_m) < 0
+    t = (z_max_m - za[cross]) / (zb[cross] - za[cross])
+    X = W[a[cross]] + t[:, None] * (W[b[cross]] - W[a[cross]])
+    return np.concatenate([W[z <= z_max_m + 1e-12], X])
 
 
 def extreme_point_below(P: np.ndarray, receptacle: ReceptacleGeometry, axis: int, sign: float,
                         z_max_m: float, tie_m: float = 2e-4) -> np.ndarray | None:
-    """The plate's points furthest along ``sign * axis`` (frame of ``P``) among points below ``z_max_m``.
+    """The plate's points furthest along ``sign * axis`` (frame of ``P``) among its points below ``z_max_m``.
 
     A tilted plate touches a rail with whatever part of it stands furthest out
     below the rail's top: that is where it touches, and where the rail face is.
-    Returns all points within ``tie_m`` of the extreme (an edge parallel to the
-    rail touches along its length), shape (k, 3).
+    Returns all candidate points within ``tie_m`` of the extreme, shape (k, 3),
+    or None when no part of the plate is that low.
     """
-    pts = _edge_points(receptacle) @ P[:3, :3].T + P[:3, 3]
-    low = pts[pts[:, 2] <= z_max_m + 1e-9]
-    if low.size == 0:
+    pts = points_below(P, receptacle, z_max_m)
+    if pts.size == 0:
         return None
-    d = sign * low[:, axis]
-    return low[d >= d.max() - tie_m]
+    d = sign * pts[:, axis]
+    return pts[d >= d.max() - tie_m]
 
 
 def extreme_below(P: np.ndarray, receptacle: ReceptacleGeometry, axis: int, sign: float, z_max_m: float) -> float:
     """The coordinate along ``axis`` of :func:`extreme_point_below` (NaN when nothing is that low)."""
     p = extreme_point_below(P, receptacle, axis, sign, z_max_m, tie_m=0.0)
     return float("nan") if p is None else float(p[0, axis])
+
+
+def lowest_z(P: np.ndarray, receptacle: ReceptacleGeometry) -> float:
+    """Height of the plate's lowest point (frame of ``P``)."""
+    V, _, _ = _plate_geometry(receptacle)
+    return float(np.min(V @ P[2, :3] + P[2, 3]))
+
+
+def face_heading(R: np.ndarray, face: str = "-x") -> float:
+    """Heading (CCW positive) of the line where the plate's ``face`` ("-x" or "-y") meets a horizontal plane.
+
+    A rail's top edge touches a tilted plate's face along that line. The -x
+    face's line is measured from +y (positive: its +y end towards -x), the -y
+    face's from +x (positive: its +x end towards +y); on a rolled and pitched
+    plate each differs from its bottom edge's own heading by about
+    tan(roll) tan(pitch).
+    """
+    z = np.array([0.0, 0.0, 1.0])
+    if face == "-x":
+        d = np.cross(R @ np.array([-1.0, 0.0, 0.0]), z)
+        return math.atan2(-d[0], d[1])
+    if face == "-y":
+        d = np.cross(z, R @ np.array([0.0, -1.0, 0.0]))
+        return math.atan2(d[1], d[0])
+    raise ValueError(f"face_heading: face must be '-x' or '-y', got {face!r}")
+
+
+def edge_heading(R: np.ndarray) -> float:
+    """Heading of the plate's long edge (its y axis) projected on the horizontal, from +y [rad]."""
+    return math.atan2(-R[0, 1], R[1, 1])
+
+
+def floor_frame(points: np.ndarray) -> np.ndarray:
+    """The frame (4x4, in the frame of ``points``) whose xy-plane passes through three floor points.
+
+    Its z axis is the plane's upward normal, reached from the old z by the
+    smallest rotation (no turn about the vertical), and its origin lies on the
+    plane straight below the old origin.
+    """
+    q = np.asarray(points, dtype=float)
+    n = np.cross(q[1] - q[0], q[2] - q[0])
+    n = n / np.linalg.norm(n)
+    if n[2] < 0:
+        n = -n
+    axis = np.cross([0.0, 0.0, 1.0], n)
+    s = float(np.linalg.norm(axis))
+    T = np.eye(4)
+    if s > 1e-15:
+        T[:3, :3] = rotation_about(axis, math.asin(min(1.0, s)))
+    T[:3, 3] = [0.0, 0.0, float(np.dot(n, q[0]) / n[2])]
+    return T
 
 
 __all__ += ["ModelError"]

@@ -16,7 +16,6 @@ from py_trees.common import Status
 
 from .base import ArmSkill
 from .context import pivot
-from .slide_to_rail import TICK_S
 
 __all__ = ["DirectInsert", "correction_for"]
 
@@ -29,7 +28,7 @@ def correction_for(r_xy: np.ndarray, width_m: float, length_m: float, step_m: fl
     dy = -math.copysign(step_m, r_xy[1]) if abs(r_xy[1]) > length_m / 4 else 0.0
     dyaw = 0.0
     if abs(r_xy[1]) > length_m / 4 and abs(r_xy[0]) > width_m / 8:
-        dyaw = -math.copysign(yaw_step_rad, r_xy[0] * r_xy[1])
+        dyaw = math.copysign(yaw_step_rad, r_xy[0] * r_xy[1])  # a corner standing out over an x rail: turn it in
     return np.array([dx, dy]), dyaw
 
 
@@ -47,27 +46,36 @@ class DirectInsert(ArmSkill):
         self.step_m = 0.004
         self.yaw_step = math.radians(0.5)
         self.last = np.zeros(3)
+        self.touching = 0
+        self.still = 0
+        self.last_P: np.ndarray | None = None
         self.phase("approaching the seat")
 
     def update(self) -> Status:
         assert self.receptacle is not None
         p = self.params
+        P = self.plate_pose()
         if self.stage in ("approach", "lift"):
-            if self.arm is not None and self.arm.at_goal():
+            # a move stopped short (by a rail top) ends like one that arrived: the contact rules take over
+            moved = self.last_P is None or float(np.max(np.abs(P - self.last_P))) > 1e-7
+            self.still = 0 if moved else self.still + 1
+            self.last_P = P
+            if (self.arm is not None and self.arm.at_goal()) or self.still >= 5:
                 self.stage = "lower"
+                self._last_step = None
+                self.touching = 0
             return Status.RUNNING
         F = self.force_B()
-        P = self.plate_pose()
-        if F[2] <= p.touch_force_n:
+        # contact: the floor or a rail pushing up, or the plate no longer following the step down
+        self.touching = self.touching + 1 if (self.followed(P, axis=2) is False or F[2] > p.touch_force_n) else 0
+        if self.touching < 3:
             if P[2, 3] < -p.max_descent_m:
                 return self.fail("lost_contact", "lowered past the floor without touching")
-            self.cmd[2, 3] -= p.approach_speed_m_s * TICK_S
-            self.command_plate(self.cmd)
+            self.step(P, np.array([0.0, 0.0, -p.approach_speed_m_s * self.dt]))
             return Status.RUNNING
         if abs(P[2, 3]) < 0.001:
             self.phase("down on the believed floor")
-            if self.arm is not None:
-                self.arm.hold()
+            self.hold()
             return Status.SUCCESS
         return self._correct(F, P)
 
@@ -77,7 +85,7 @@ class DirectInsert(ArmSkill):
         if self.corrections > self.max_corrections:
             return self.fail("hung", f"still on the rails after {self.max_corrections} corrections")
         M = self.moment_B_about(P[:3, 3])
-        r = np.array([-M[1] / F[2], M[0] / F[2]])
+        r = np.array([-M[1], M[0]]) / max(F[2], 1.0)  # where the contact acts, from the plate's centre
         plate = self.receptacle.plate
         dxy, dyaw = correction_for(r, plate.width_m, plate.length_m, self.step_m, self.yaw_step)
         move = np.array([dxy[0], dxy[1], dyaw])
@@ -90,6 +98,8 @@ class DirectInsert(ArmSkill):
         self.cmd = pivot(cmd, cmd[:3, 3], Z, dyaw)
         self.command_plate(self.cmd)
         self.stage = "lift"
+        self.still = 0
+        self.last_P = None
         self.phase(f"correction {self.corrections}: dx {dxy[0] * 1e3:+.1f} mm, dy {dxy[1] * 1e3:+.1f} mm, "
                    f"dyaw {math.degrees(dyaw):+.2f} deg")
         return Status.RUNNING

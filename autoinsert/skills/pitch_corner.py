@@ -1,22 +1,51 @@
-"""PitchCornerContact: tilt the plate by a known angle and lower its low corner onto the receptacle floor."""
+"""PitchCornerContact: tilt the plate by a known amount, lower its low corner onto the floor, and find the floor.
+
+The plate is rolled (its +y end up) and pitched (its +x side up) so that its
+(-x, -y) lower corner is the lowest point and every other part stays above the
+rails' tops whatever the receptacle's tilt; it is also turned by a known yaw
+so that the far end of its long edge points away from the x rail (the corner,
+not the far end, then meets that rail first). The corner is lowered, well
+inside the believed rails, along the believed floor normal until it touches.
+Each touch is found fast, then pressed on at ``touch_speed_m_s`` until the
+plate stops following: pressed to the same depth every time, its height is
+known to a few micrometres. It
+then touches the floor twice more, ``floor_probe_m`` along x and along y:
+three corner heights give the floor's height and tilt, which the later phases
+need (the heading of a tilted face against a rail depends on it). The belief
+is re-based on that floor.
+
+Recovery (memory across attempts): no touch within the maximum descent, or a
+touch far outside the believed floor's range (a rail top), or an implausible
+tilt, backs off to the approach height, moves the corner further in and tries
+again; after ``max_attempts`` it fails (``lost_contact`` or ``hung``).
+"""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from py_trees.common import Status
 
 from .base import ArmSkill
-from .context import lowest_corner, rotation_about
+from .context import floor_frame, lowest_corner, rotation_about
 
 __all__ = ["PitchCornerContact", "tilted_plate_pose"]
 
+TOUCH_WINDOW_M = 0.022  # the floor at the corner is within this of the belief (z, roll and pitch misalignment)
+MAX_FLOOR_TILT_RAD = math.radians(3.0)
+LIFT_M = 0.001  # between floor touches
 
-def tilted_plate_pose(corner_B: np.ndarray, roll_rad: float, pitch_rad: float, corner_P: np.ndarray) -> np.ndarray:
+
+def tilted_plate_pose(corner_B: np.ndarray, roll_rad: float, pitch_rad: float, corner_P: np.ndarray,
+                      yaw_rad: float = 0.0) -> np.ndarray:
     """Plate pose (believed frame) tilted so that its (-x, -y) corner is lowest and sits at ``corner_B``.
 
-    Roll raises the +y end, pitch raises the +x side.
+    Roll raises the +y end, pitch raises the +x side, yaw (about the vertical
+    through the corner, applied last) turns the plate.
     """
-    R = rotation_about(np.array([1.0, 0, 0]), roll_rad) @ rotation_about(np.array([0, 1.0, 0]), -pitch_rad)
+    R = rotation_about(np.array([0.0, 0, 1]), yaw_rad) @ rotation_about(np.array([1.0, 0, 0]), roll_rad) @ \
+        rotation_about(np.array([0, 1.0, 0]), -pitch_rad)
     P = np.eye(4)
     P[:3, :3] = R
     P[:3, 3] = corner_B - R @ corner_P
@@ -24,82 +53,126 @@ def tilted_plate_pose(corner_B: np.ndarray, roll_rad: float, pitch_rad: float, c
 
 
 class PitchCornerContact(ArmSkill):
-    """Pitch the plate, then move along the expected floor normal until the intended corner touches.
-
-    Success leaves the corner resting lightly on the floor and the believed
-    floor height corrected. A touch far above the floor (a rail top) backs off,
-    moves the corner further in and tries again; no touch within the maximum
-    descent fails with ``lost_contact``.
-    """
+    """Pitch the plate, lower its corner onto the floor, touch the floor at three points, re-base the belief."""
 
     def __init__(self, name: str = "PitchCornerContact") -> None:
         super().__init__(name)
 
     def initialise(self) -> None:
+        assert self.receptacle is not None
+        self.corner_P = lowest_corner(self.receptacle)
         self.attempt = 0
         self._start_attempt()
 
+    # -- plan ------------------------------------------------------------------------------
     def _start_attempt(self) -> None:
-        assert self.receptacle is not None
         p = self.params
-        self.corner_P = lowest_corner(self.receptacle)
-        inset = p.corner_inset_m + 0.010 * self.attempt
-        target = self.corner_P + np.array([inset, inset, p.approach_height_m])
-        self.approach = tilted_plate_pose(target, np.radians(p.roll_deg), np.radians(p.pitch_deg), self.corner_P)
-        self.cmd = self.approach.copy()
-        self.command_plate(self.cmd)
-        self.stage = "approach"
-        self.settle = 0
+        more = 0.010 * self.attempt
+        target = self.corner_P + np.array([p.corner_inset_m + more, p.corner_inset_y_m + more, p.approach_height_m])
+        self.approach = tilted_plate_pose(target, math.radians(p.roll_deg), math.radians(p.pitch_deg), self.corner_P,
+                                          -math.radians(p.yaw_bias_deg))
+        self.touches: list[np.ndarray] = []
         self.descended = 0.0
+        self.max_descent = p.approach_height_m + p.max_descent_m
+        self._go([self.approach], "descend")
         self.phase(f"approach, attempt {self.attempt + 1}")
 
+    def _go(self, waypoints: list[np.ndarray], then: str) -> None:
+        """Move through ``waypoints`` (free-space moves at the arm's own speed), then start stage ``then``."""
+        self.waypoints = list(waypoints)
+        self.after = then
+        self.stage = "move"
+        self.command_plate(self.waypoints.pop(0))
+
+    def _corner(self, P: np.ndarray) -> np.ndarray:
+        return P[:3, :3] @ self.corner_P + P[:3, 3]
+
+    # -- tick ------------------------------------------------------------------------------
     def update(self) -> Status:
+        assert self.arm is not None
+        if self.stage == "move":
+            if self.arm.at_goal():
+                if self.waypoints:
+                    self.command_plate(self.waypoints.pop(0))
+                else:
+                    self.stage = self.after
+                    self.descended = 0.0
+                    self.descent_ticks = 0
+                    if self.stage == "descend":
+                        self.phase(f"descending onto the floor (touch {len(self.touches) + 1} of 3)")
+            return Status.RUNNING
+        if self.stage == "retry":
+            return self._start_retry()
+        P = self.plate_pose()
+        fine = self.stage == "fine"
+        self.descent_ticks += 1
+        # a touch is the plate no longer following the step down, or (descending fast, once the averaged force
+        # holds only readings taken since the last move) the floor pushing up; the slow press waits for the
+        # plate to stop (the average still remembers the first contact)
+        fresh = self.descent_ticks > self.params.average_window
+        if self.followed(P, axis=2) is False or (not fine and fresh and self.force_B()[2] > self.params.touch_force_n):
+            return self._touched(P) if fine else self._retouch(P)
         p = self.params
-        if self.stage == "approach":
-            if self.arm is not None and self.arm.at_goal():
-                self.settle += 1
-            if self.settle >= 20:
-                self.stage = "descend"
-                self.phase("descending onto the floor")
-            return Status.RUNNING
-        F = self.force_B()
-        if self.stage == "descend":
-            if F[2] > p.touch_force_n:
-                return self._touched()
-            step = p.approach_speed_m_s * 0.01
-            self.descended += step
-            if self.descended > p.max_descent_m + p.approach_height_m:
-                return self._retry("no contact within the maximum descent", "lost_contact")
-            self.cmd[2, 3] -= step
-            self.command_plate(self.cmd)
-            return Status.RUNNING
-        if self.stage == "backoff":
-            if self.arm is not None and self.arm.at_goal():
-                self._start_attempt()
-            return Status.RUNNING
+        if fine:
+            speed = p.touch_speed_m_s
+        elif not self.touches and self._corner(P)[2] > p.search_margin_z_m:
+            speed = p.free_speed_m_s  # the floor cannot be this high: no contact to seek yet
+        else:
+            speed = p.approach_speed_m_s
+        step = speed * self.dt
+        self.descended += step
+        if self.descended > (0.001 if fine else self.max_descent):
+            return self._retry("no contact within the maximum descent", "lost_contact")
+        self.step(P, np.array([0.0, 0.0, -step]))
         return Status.RUNNING
 
-    def _touched(self) -> Status:
-        assert self.receptacle is not None
-        P = self.plate_pose()
-        corner_z = float((P[:3, :3] @ self.corner_P + P[:3, 3])[2])
-        if abs(corner_z) > self.receptacle.rail_m / 2:
-            return self._retry(f"touched {corner_z * 1e3:.1f} mm above the believed floor (a rail top?)", "hung")
-        B = self.belief.copy()
-        B[:3, 3] += B[:3, :3] @ np.array([0.0, 0.0, corner_z])
-        self.set_belief(B)
-        self.phase(f"corner on the floor ({corner_z * 1e3:+.1f} mm from belief)")
-        if self.arm is not None:
-            self.arm.hold()
+    def _retouch(self, P: np.ndarray) -> Status:
+        """First contact, found fast: go on pressing slowly until the plate stops, for a repeatable height."""
+        corner = self._corner(P)
+        if not self.touches and abs(corner[2]) > TOUCH_WINDOW_M:
+            self.hold()
+            return self._retry(f"touched {corner[2] * 1e3:+.1f} mm from the believed floor (a rail top?)", "hung")
+        self.stage = "fine"
+        self.descended = 0.0
+        self._last_step = None
+        return Status.RUNNING
+
+    def _touched(self, P: np.ndarray) -> Status:
+        self.hold()
+        corner = self._corner(P)
+        self.touches.append(corner)
+        d = self.params.floor_probe_m
+        if len(self.touches) < 3:
+            nxt = self.touches[0] + (np.array([d, 0.0, 0.0]) if len(self.touches) == 1 else np.array([0.0, d, 0.0]))
+            up = P.copy()
+            up[2, 3] += LIFT_M
+            over = up.copy()
+            over[:2, 3] += nxt[:2] - corner[:2]
+            self.max_descent = LIFT_M + 0.010  # the floor's tilt cannot put the next touch further down
+            self._go([up, over], "descend")
+            return Status.RUNNING
+        T = floor_frame(np.array(self.touches))
+        tilt = math.acos(min(1.0, T[2, 2]))
+        if tilt > MAX_FLOOR_TILT_RAD:
+            return self._retry(f"the floor seems tilted {math.degrees(tilt):.1f} deg: not the floor", "hung")
+        self.set_belief(self.belief @ T)
+        self.phase(f"floor found: {self.touches[0][2] * 1e3:+.1f} mm from belief, tilted {math.degrees(tilt):.2f} deg")
         return Status.SUCCESS
 
     def _retry(self, why: str, mode: str) -> Status:
         self.attempt += 1
         if self.attempt >= self.params.max_attempts:
             return self.fail(mode, why)
-        P = self.plate_pose()
-        P[:3, 3] += np.array([0.0, 0.0, 0.015])
-        self.command_plate(P)
-        self.stage = "backoff"
         self.phase(f"backing off: {why}")
+        P = self.plate_pose()
+        up = P.copy()
+        up[2, 3] = max(up[2, 3], P[2, 3] + 0.015)
+        self.command_plate(up)
+        self.waypoints = []
+        self.after = "retry"
+        self.stage = "move"
+        return Status.RUNNING
+
+    def _start_retry(self) -> Status:
+        self._start_attempt()
         return Status.RUNNING

@@ -1,4 +1,4 @@
-"""SlideToRail: keep the low corner in light contact and slide it across the floor until a rail stops it."""
+"""SlideToRail: keep the low corner on the floor and slide it across until a rail stops it."""
 
 from __future__ import annotations
 
@@ -8,28 +8,23 @@ from py_trees.common import Status
 from .base import ArmSkill
 from .context import extreme_below
 
-__all__ = ["SlideToRail", "regulate"]
+__all__ = ["SlideToRail", "BLOCKED_TICKS"]
 
-TICK_S = 0.01
-MAX_CORRECTION_M = 0.0002  # per tick, along a force-regulated axis
-
-
-def regulate(force_n: float, target_n: float, gain_m_per_ns: float = 1e-3) -> float:
-    """Set-point correction [m] this tick that brings a contact force towards ``target_n``.
-
-    Positive when the force is too large (move away from the surface). Clipped
-    so that a noisy reading never jerks the strong arm.
-    """
-    return float(np.clip(gain_m_per_ns * (force_n - target_n) * TICK_S, -MAX_CORRECTION_M, MAX_CORRECTION_M))
+BLOCKED_TICKS = 2  # ticks the plate must fail to follow before a rail counts as found
+PUSHED_TICKS = 3  # ... or ticks the rail must push back above rail_force_n
 
 
 class SlideToRail(ArmSkill):
-    """Slide along ``-axis`` (axis 0: x, 1: y of the believed frame) until the rail there pushes back.
+    """Slide along ``-axis`` (axis 0: x, 1: y of the believed frame) until the rail there stops the plate.
 
-    Light contact is kept with the floor and, with ``keep_axes``, with rails
-    already found (a corner sliding along the x rail keeps pressing it). On
-    success the believed receptacle is shifted so that the rail face is where
-    the tilted plate's outermost part below the rail top now is.
+    Where the floor (and, with ``keep_axes``, a rail already found: a corner
+    sliding along the x rail) is not felt pushing back, the plate creeps into
+    it, so it follows them. The rail is found when the plate stops following the
+    slide (or the rail pushes back harder than ``rail_force_n``). On success the
+    believed receptacle is shifted so that the rail face is where the tilted
+    plate's outermost part below the rail top now is. No rail within
+    ``max_slide_m``: back to where the slide began and try again with a longer
+    slide, then fail with ``lost_contact``.
     """
 
     def __init__(self, axis: int, keep_axes: tuple[int, ...] = (), name: str | None = None) -> None:
@@ -38,37 +33,44 @@ class SlideToRail(ArmSkill):
         self.keep_axes = keep_axes
 
     def initialise(self) -> None:
-        self.cmd = self.plate_pose()
-        self.start = self.cmd[:3, 3].copy()
-        self.pushed = 0
+        assert self.receptacle is not None
+        self.start = self.plate_pose()
+        # how far the believed rail is: the slide is fast until the rail could be within the search margin
+        gap = extreme_below(self.start, self.receptacle, self.axis, -1.0, self.receptacle.rail_m) + \
+            self.receptacle.opening_m[self.axis] / 2
+        margin = (self.params.search_margin_x_m, self.params.search_margin_y_m)[self.axis]
+        self.free_m = gap - margin if np.isfinite(gap) else 0.0
         self.attempt = 0
+        self.blocked = 0
+        self.pushed = 0
+        self.returning = False
+        self._last_step = None
         self.phase(f"sliding towards the -{'xy'[self.axis]} rail")
 
     def update(self) -> Status:
         p = self.params
-        F = self.force_B()
-        if F[self.axis] > p.rail_force_n:
-            self.pushed += 1
-            if self.pushed >= 5:
-                return self._found()
-        else:
-            self.pushed = 0
-        travelled = abs(self.cmd[self.axis, 3] - self.start[self.axis])
-        if travelled > p.max_slide_m:
+        P = self.plate_pose()
+        if self.returning:
+            if self.arm is not None and self.arm.at_goal():
+                self.returning = False
+                self._last_step = None
+            return Status.RUNNING
+        f = self.followed(P, axis=self.axis)
+        self.blocked = self.blocked + 1 if f is False else 0
+        self.pushed = self.pushed + 1 if self.force_B()[self.axis] > p.rail_force_n else 0
+        if self.blocked >= BLOCKED_TICKS or self.pushed >= PUSHED_TICKS:
+            return self._found(P)
+        if abs(P[self.axis, 3] - self.start[self.axis, 3]) > p.max_slide_m * (1.0 + 0.5 * self.attempt):
             return self._retry()
-        step = np.zeros(3)
-        if self.pushed == 0:
-            step[self.axis] = -p.slide_speed_m_s * TICK_S
-        step[2] = regulate(F[2], p.light_force_n)
-        for k in self.keep_axes:
-            step[k] = regulate(F[k], p.light_force_n)
-        self.cmd[:3, 3] += step
-        self.command_plate(self.cmd)
+        d = self.press((2, *self.keep_axes))
+        far = self.attempt == 0 and abs(P[self.axis, 3] - self.start[self.axis, 3]) < self.free_m
+        d[self.axis] = -(p.free_speed_m_s if far else p.slide_speed_m_s) * self.dt
+        self.step(P, d)
         return Status.RUNNING
 
-    def _found(self) -> Status:
+    def _found(self, P: np.ndarray) -> Status:
         assert self.receptacle is not None
-        P = self.plate_pose()
+        self.hold()
         extent = extreme_below(P, self.receptacle, self.axis, -1.0, self.receptacle.rail_m)
         face = -self.receptacle.opening_m[self.axis] / 2
         shift = np.zeros(3)
@@ -82,7 +84,8 @@ class SlideToRail(ArmSkill):
     def _retry(self) -> Status:
         self.attempt += 1
         if self.attempt >= self.params.max_attempts:
-            return self.fail("lost_contact", f"no rail within {self.params.max_slide_m * 1e3:.0f} mm")
-        self.cmd[:3, 3] = self.start.copy()  # back to where the slide began, and go again
-        self.command_plate(self.cmd)
+            return self.fail("lost_contact", f"no -{'xy'[self.axis]} rail within the maximum slide")
+        self.phase(f"no rail yet: back to the start, attempt {self.attempt + 1}")
+        self.command_plate(self.start)
+        self.returning = True
         return Status.RUNNING

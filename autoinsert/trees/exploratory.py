@@ -1,10 +1,20 @@
-"""The ``exploratory`` tree: the thesis' second, more successful algorithm, built from the four skills."""
+"""The ``exploratory`` tree: the thesis' second, more successful algorithm (section 5.4), built from its skills.
+
+Pitch a corner by a known amount and lower it onto the floor (touching the
+floor three times: its height and tilt), slide it to the x rail, square the
+long edge against that rail (the receptacle's heading), slide along it to the
+y rail, rotate the plate level into place, verify by probing. Each phase has
+its own memory and recovery (back off and retry when the expected contact is
+not found within its maximum displacement) and its own timeout; all of it runs
+under the force, sensor, workspace and total-time guards, and any failure
+backs off before the tree reports it.
+"""
 
 from __future__ import annotations
 
 import py_trees
 
-from ..skills import AlignAndRotate, InsertionParams, PitchCornerContact, SlideToRail, VerifySeated
+from ..skills import InsertionParams, PitchCornerContact, RotateIntoPlace, SlideToRail, SquareToRail, VerifySeated
 from .guards import BackOff, SimTimeout, force_guard, sensor_guard, workspace_guard
 
 __all__ = ["exploratory_tree", "guarded"]
@@ -29,15 +39,17 @@ def _phase(skill: py_trees.behaviour.Behaviour, params: InsertionParams, retries
 
 
 def exploratory_tree(params: InsertionParams) -> py_trees.behaviour.Behaviour:
-    """Pitch a corner onto the floor, slide it into the rails' corner, square and rotate down, verify."""
+    """Pitch a corner onto the floor, slide it to the x rail, square to it, slide to the y rail, rotate into place,
+    verify."""
     placement = py_trees.composites.Sequence(
         "Exploratory placement",
         memory=True,
         children=[
             _phase(PitchCornerContact(), params),
             _phase(SlideToRail(0, name="SlideToRail -x"), params, retries=1),
+            _phase(SquareToRail(), params),
             _phase(SlideToRail(1, keep_axes=(0,), name="SlideToRail -y"), params, retries=1),
-            _phase(AlignAndRotate(), params),
+            _phase(RotateIntoPlace(), params),
             _phase(VerifySeated(), params),
         ],
     )

@@ -90,10 +90,14 @@ class BackOff(ArmSkill):
         super().__init__(name)
         self.lift_m = lift_m
         self.bb.register_key(key=KEYS.FORCE_N, access=Access.READ)
+        self.bb.register_key(key=KEYS.SENSOR_OK, access=Access.READ)
 
     def initialise(self) -> None:
+        """Name what tripped (a guard leaves no word of its own), then lift."""
         if self.bb.get(KEYS.FORCE_N) is not None and float(self.bb.get(KEYS.FORCE_N)) >= self.params.force_limit_n:
             self.bb.set(KEYS.FAILURE, "force_limit")
+        elif self.bb.get(KEYS.SENSOR_OK) is False:
+            self.bb.set(KEYS.FAILURE, "fault")
         P = self.plate_pose()
         P[:3, 3] += np.array([0.0, 0.0, self.lift_m])
         self.target = P

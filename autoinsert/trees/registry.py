@@ -10,6 +10,7 @@ import yaml
 
 from ..robot.model import ModelError
 from ..skills import InsertionParams
+from ..skills.context import backend_params
 from .direct import direct_tree
 from .exploratory import exploratory_tree
 
@@ -34,10 +35,11 @@ def build_tree(name: str, params: InsertionParams | None = None) -> py_trees.beh
     return factory(params or InsertionParams())
 
 
-def load_params(path: str | Path | None) -> InsertionParams:
-    """Tree parameters from a YAML (or JSON) file; None gives the defaults."""
+def load_params(path: str | Path | None, backend: str | None = None) -> InsertionParams:
+    """Tree parameters from a YAML (or JSON) file over the defaults of ``backend`` (None: the plain defaults,
+    see :func:`autoinsert.skills.context.backend_params`); no file gives those defaults."""
     if path is None:
-        return InsertionParams()
+        return backend_params(backend)
     p = Path(path)
     try:
         raw = yaml.safe_load(p.read_text())
@@ -45,4 +47,4 @@ def load_params(path: str | Path | None) -> InsertionParams:
         raise ModelError(f"cannot read tree config {str(p)!r}: {exc.strerror}") from None
     except yaml.YAMLError as exc:
         raise ModelError(f"{p}: not valid YAML ({exc})") from None
-    return InsertionParams.from_mapping(raw)
+    return backend_params(backend, raw)

@@ -8,6 +8,7 @@ peak are kept for the force guard, and the readings are checked for sanity
 
 from __future__ import annotations
 
+import math
 from collections import deque
 
 import numpy as np
@@ -40,26 +41,37 @@ class Sensing:
         self.bb.set(KEYS.PEAK_FORCE_N, 0.0)
         self.bb.set(KEYS.COMMAND, None)
         self._last: np.ndarray | None = None
+        self._sum = np.zeros(6)
+        self._n_added = 0
         self._same = 0
         self.peak_force_n = 0.0
 
     def ingest(self, sample: ArmSample) -> None:
         w = np.asarray(sample.wrench_tool, dtype=float)
-        sane = bool(np.all(np.isfinite(w))) and float(np.linalg.norm(w[:3])) < MAX_PLAUSIBLE_N and not sample.faults
-        if self._last is not None and np.array_equal(w, self._last) and np.any(sample.wrench_std > 0):
+        finite = bool(np.isfinite(w).all())
+        sane = finite and float(w[:3] @ w[:3]) < MAX_PLAUSIBLE_N * MAX_PLAUSIBLE_N and not sample.faults
+        if self._last is not None and np.array_equal(w, self._last) and bool((sample.wrench_std > 0).any()):
             self._same += 1
         else:
             self._same = 0
         self._last = w
         sane = sane and self._same < FROZEN_TICKS
-        if np.all(np.isfinite(w)):
+        if finite:  # a running sum over the decision window (re-summed now and then against drift)
+            if len(self.window) == self.window.maxlen:
+                self._sum -= self.window[0]
             self.window.append(w)
-        avg = np.mean(self.window, axis=0) if self.window else np.zeros(6)
-        force = float(np.linalg.norm(avg[:3]))
-        self.peak_force_n = max(self.peak_force_n, force)
-        self.bb.set(KEYS.SAMPLE, sample)
-        self.bb.set(KEYS.T_S, sample.t_s)
-        self.bb.set(KEYS.WRENCH, avg)
-        self.bb.set(KEYS.FORCE_N, force)
-        self.bb.set(KEYS.PEAK_FORCE_N, self.peak_force_n)
-        self.bb.set(KEYS.SENSOR_OK, sane)
+            self._sum += w
+            self._n_added += 1
+            if self._n_added % 1000 == 0:
+                self._sum = np.sum(self.window, axis=0)
+        avg = self._sum / len(self.window) if self.window else np.zeros(6)
+        force = math.sqrt(float(avg[:3] @ avg[:3]))
+        if force > self.peak_force_n:
+            self.peak_force_n = force
+        bb = self.bb  # attribute writes: the client's access checks, without its name parsing
+        setattr(bb, KEYS.SAMPLE, sample)
+        setattr(bb, KEYS.T_S, sample.t_s)
+        setattr(bb, KEYS.WRENCH, avg)
+        setattr(bb, KEYS.FORCE_N, force)
+        setattr(bb, KEYS.PEAK_FORCE_N, self.peak_force_n)
+        setattr(bb, KEYS.SENSOR_OK, sane)

@@ -1,0 +1,171 @@
+"""Scripted doubles of the Cartesian arm: a skill's decisions tested without the simulator's physics.
+
+:class:`ScriptedArm` goes exactly where it is told (no slew), unless the
+test's ``blocker`` says the new pose is not allowed, in which case it stays;
+the wrist reads whatever the test's ``wrench`` function says for the pose it
+is at (tool axes, no noise). A skill sees only what a real arm would give it:
+:class:`autoinsert.robot.arm.ArmSample`.
+
+:func:`run_skill` ticks one behaviour (with the sensing handler in front, as
+the runner does) until it ends.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+import py_trees
+from py_trees.common import Status
+
+from autoinsert.fixture import ReceptacleGeometry
+from autoinsert.robot.arm import ArmSample
+from autoinsert.skills import InsertionParams
+from autoinsert.skills.context import KEYS, NAMESPACE, plate_pose_in, points_below, tool_target
+from autoinsert.trees.sensing import Sensing
+
+Pose = np.ndarray
+STD = np.array([4.5, 3.7, 5.9, 0.26, 0.33, 0.16])  # what the wrist says its noise is (not added here)
+
+
+class ScriptedArm:
+    """A :class:`CartesianArm` whose motion and wrench are scripted functions of the tool pose."""
+
+    period_s = 0.01
+
+    def __init__(self, start: Pose, constrain: Callable[[Pose, Pose], Pose] | None = None,
+                 wrench: Callable[[Pose], np.ndarray] | None = None) -> None:
+        self.pose = np.asarray(start, dtype=float).copy()
+        self.goal = self.pose.copy()
+        self.constrain = constrain or (lambda current, goal: goal)
+        self.wrench = wrench or (lambda T: np.zeros(6))
+        self.ticks = 0
+        self.commands: list[Pose] = []
+        self.holds = 0
+
+    def start(self) -> ArmSample:
+        return self._sample()
+
+    def command(self, target: Pose) -> None:
+        self.goal = np.asarray(target, dtype=float).copy()
+        self.commands.append(self.goal.copy())
+
+    def hold(self) -> None:
+        self.goal = self.pose.copy()
+        self.holds += 1
+
+    def at_goal(self) -> bool:
+        return bool(np.allclose(self.pose, self.goal, atol=1e-12))
+
+    def tick(self) -> ArmSample:
+        reached = np.asarray(self.constrain(self.pose, self.goal), dtype=float)
+        if not np.allclose(reached, self.goal, atol=1e-12):
+            self.goal = reached.copy()  # a blocked arm does not wind up
+        self.pose = reached.copy()
+        self.ticks += 1
+        return self._sample()
+
+    def _sample(self) -> ArmSample:
+        return ArmSample(self.ticks * self.period_s, self.ticks, self.pose.copy(), np.asarray(self.wrench(self.pose), float),
+                         STD.copy())
+
+
+class PlateWorld:
+    """Helpers in the believed receptacle frame of a nominal receptacle (the frame the skills plan in)."""
+
+    def __init__(self, receptacle: ReceptacleGeometry | None = None) -> None:
+        self.rec = (receptacle or ReceptacleGeometry()).nominal()
+        self.B = self.rec.pose_in_base()
+
+    def tool(self, P_B: Pose) -> Pose:
+        return tool_target(self.B, P_B, self.rec)
+
+    def plate(self, tool: Pose) -> Pose:
+        return plate_pose_in(self.B, tool, self.rec)
+
+    def points(self, tool: Pose) -> np.ndarray:
+        """The plate's box vertices (handle excluded) in the believed frame."""
+        from autoinsert.skills.context import _plate_geometry
+
+        V, _, _ = _plate_geometry(self.rec)
+        P = self.plate(tool)
+        return V @ P[:3, :3].T + P[:3, 3]
+
+    def wrench_B(self, tool: Pose, force_B: np.ndarray) -> np.ndarray:
+        """The wrist reading (tool axes, no moment) of a contact force given in the believed axes."""
+        return np.concatenate([tool[:3, :3].T @ (self.B[:3, :3] @ np.asarray(force_B, float)), np.zeros(3)])
+
+    def shift_B(self, tool: Pose, d_B: np.ndarray) -> Pose:
+        """``tool`` moved by ``d_B`` (believed axes)."""
+        out = tool.copy()
+        out[:3, 3] += self.B[:3, :3] @ np.asarray(d_B, float)
+        return out
+
+    def floor_and_rails(self, floor_z: Callable[[np.ndarray], np.ndarray] | float | None = 0.0,
+                        rails: tuple[tuple[int, float, float], ...] = (),
+                        rail_top: float | None = None) -> tuple[Callable, Callable]:
+        """A scripted fixture in the believed frame: a floor (a height, a height as a function of (x, y)
+        points, or None) and rail faces ``(axis, sign, position)`` (sign -1: a rail on the minus side, whose face
+        the plate may not pass going minus). Returns ``(constrain, wrench)`` for :class:`ScriptedArm`: a pose
+        that would sink into them is pushed back out by translation (exactly, with the plate's geometry below
+        the rail top), and the wrist reads 50 N from each surface touched."""
+        top = self.rec.rail_m if rail_top is None else rail_top
+        if floor_z is None:
+            fz = None
+        else:
+            fz = floor_z if callable(floor_z) else (lambda xy, h=float(floor_z): np.full(len(xy), h))
+
+        def push(tool: Pose) -> tuple[Pose, np.ndarray]:
+            d = np.zeros(3)
+            force = np.zeros(3)
+            for _ in range(3):
+                P = self.plate(self.shift_B(tool, d))
+                if fz is not None:
+                    pts = self.points(self.shift_B(tool, d))
+                    sink = float(np.max(fz(pts[:, :2]) - pts[:, 2]))
+                    if sink > -1e-9:
+                        d[2] += max(sink, 0.0)
+                        force[2] = 50.0
+                low = points_below(P, self.rec, top)
+                for axis, sign, pos in rails:
+                    if low.size == 0:
+                        continue
+                    extreme = low[:, axis].min() if sign < 0 else low[:, axis].max()
+                    pen = float(sign * (extreme - pos))  # how far the plate is into the rail
+                    if pen > -1e-9:
+                        d[axis] -= sign * max(pen, 0.0)
+                        force[axis] = -sign * 50.0
+            return self.shift_B(tool, d), force
+
+        def constrain(current: Pose, goal: Pose) -> Pose:
+            return push(goal)[0]
+
+        def wrench(tool: Pose) -> np.ndarray:
+            return self.wrench_B(tool, push(tool)[1])
+
+        return constrain, wrench
+
+
+def run_skill(skill: py_trees.behaviour.Behaviour, arm: ScriptedArm, world: PlateWorld,
+              params: InsertionParams | None = None, max_ticks: int = 20000,
+              belief: Pose | None = None) -> tuple[Status, Sensing, int]:
+    """Tick ``skill`` on ``arm`` until it succeeds or fails; returns (status, sensing, ticks)."""
+    params = params or InsertionParams()
+    py_trees.blackboard.Blackboard.clear()
+    sensing = Sensing(params, world.B if belief is None else belief)
+    sensing.ingest(arm.start())
+    skill.setup(arm=arm, receptacle=world.rec, params=params)
+    for k in range(max_ticks):
+        skill.tick_once()
+        if skill.status is not Status.RUNNING:
+            return skill.status, sensing, k
+        sensing.ingest(arm.tick())
+    return skill.status, sensing, max_ticks
+
+
+def failure_mode() -> str | None:
+    return py_trees.blackboard.Blackboard.get(f"{NAMESPACE}/{KEYS.FAILURE}")
+
+
+def belief() -> Pose:
+    return py_trees.blackboard.Blackboard.get(f"{NAMESPACE}/{KEYS.BELIEF}")

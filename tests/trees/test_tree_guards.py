@@ -1,0 +1,76 @@
+"""Guards are tree structure: the force limit, sensor sanity and timeouts on the robot's clock trip the tree."""
+
+import time
+
+import numpy as np
+import py_trees
+import pytest
+from py_trees.common import Status
+from tree_doubles import StaticArm, not_seated
+
+from autoinsert.fixture import ReceptacleGeometry
+from autoinsert.runner import run_insertion
+from autoinsert.skills import InsertionParams
+from autoinsert.skills.base import ArmSkill
+from autoinsert.skills.context import KEYS, NAMESPACE
+from autoinsert.trees.guards import SimTimeout
+from autoinsert.trees.registry import build_tree
+from sims.kinematic import hover_pose
+
+
+@pytest.mark.parametrize("tree", ["exploratory", "direct"])
+def test_force_above_the_limit_backs_off_and_fails_force_limit(tree):
+    rec = ReceptacleGeometry()
+    start = hover_pose(rec.nominal())
+    arm = StaticArm(start, lambda k: np.array([0.0, 0.0, 900.0 if k >= 30 else 0.0, 0, 0, 0]))
+    out = run_insertion(tree, arm, rec, not_seated, InsertionParams(force_limit_n=400.0))
+    assert not out.success and out.failure_mode == "force_limit"
+    assert out.peak_force_n > 400.0
+    # the tree ended by lifting the plate 20 mm straight up from where the force tripped the guard
+    tripped = arm.history[-2]
+    lift = arm.pose[:3, 3] - tripped[:3, 3]
+    np.testing.assert_allclose(lift, rec.pose_in_base()[:3, :3] @ [0.0, 0.0, 0.02], atol=1e-9)
+    assert out.ticks < 200  # it stopped at once, not after a timeout
+
+
+def test_frozen_wrist_readings_fail_the_tree_as_a_fault():
+    rec = ReceptacleGeometry()
+    arm = StaticArm(hover_pose(rec.nominal()), lambda k: np.array([1.0, 2.0, 3.0, 0.1, 0.1, 0.1]))  # never changes
+    out = run_insertion("exploratory", arm, rec, not_seated, InsertionParams())
+    assert not out.success and out.failure_mode == "fault"
+    assert out.ticks < 200
+
+
+def test_sim_timeout_runs_on_the_blackboard_clock_not_the_wall_clock():
+    py_trees.blackboard.Blackboard.clear()
+    clock = py_trees.blackboard.Client(name="clock", namespace=NAMESPACE)
+    clock.register_key(key=KEYS.T_S, access=py_trees.common.Access.WRITE)
+    clock.register_key(key=KEYS.FAILURE, access=py_trees.common.Access.WRITE)
+    clock.set(KEYS.T_S, 10.0)
+    clock.set(KEYS.FAILURE, None)
+    t = SimTimeout("t", py_trees.behaviours.Running("r"), duration=0.01)
+    t.tick_once()
+    assert t.status is Status.RUNNING
+    time.sleep(0.05)  # five times the duration passes on the wall clock...
+    t.tick_once()
+    assert t.status is Status.RUNNING  # ...but not on the robot's
+    clock.set(KEYS.T_S, 10.02)
+    t.tick_once()
+    assert t.status is Status.FAILURE
+    assert clock.get(KEYS.FAILURE) == "timeout"
+
+
+@pytest.mark.parametrize("tree", ["exploratory", "direct"])
+def test_every_skill_runs_under_the_guards_and_a_timeout(tree):
+    root = build_tree(tree, InsertionParams())
+    skills = [n for n in root.iterate() if isinstance(n, ArmSkill) and n.name != "BackOff"]
+    assert skills
+    for s in skills:
+        chain, n = [], s.parent
+        while n is not None:
+            chain.append(n)
+            n = n.parent
+        names = [c.name for c in chain]
+        assert any(isinstance(c, SimTimeout) and c.name.startswith(s.name) for c in chain), names
+        assert "Total time" in names and "Sensors sane" in names and "Within workspace and joint limits" in names
+        assert any(nm.startswith("Force < ") for nm in names)
