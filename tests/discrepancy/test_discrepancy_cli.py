@@ -131,12 +131,8 @@ def test_bad_input_is_one_clear_sentence(tmp_path, pose_csv, wrench_csv):
 
 
 def test_bad_input_exits_2_through_the_cli(tmp_path, pose_csv, wrench_csv, capsys):
-    from autoinsert.cli import build_parser, main
+    from autoinsert.cli import main
 
-    try:
-        build_parser().parse_args(["discrepancy", str(pose_csv), "--report", str(tmp_path / "r.json")])
-    except SystemExit:
-        pytest.skip("autoinsert.cli does not wire the discrepancy sub-command yet")
     for argv, msg in _bad_logs(tmp_path, pose_csv, wrench_csv):
         code = main(["discrepancy", *argv, "--report", str(tmp_path / "r.json")])
         err = capsys.readouterr().err

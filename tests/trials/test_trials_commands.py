@@ -48,7 +48,6 @@ def test_trials_json_summary_then_report(tmp_path, capsys):
     assert main(_trials(tmp_path, "--clearance-mm", "0.8,1.6", "--rerun", "3", "--json")) == 0
     entries = json.loads(capsys.readouterr().out)
     assert [e["matches_store"] for e in entries] == [True, True]
-    pytest.importorskip("matplotlib")
     assert main(["report", str(tmp_path / "t.db"), "-o", str(tmp_path / "rep")]) == 0
     assert (tmp_path / "rep" / "index.html").exists()
 
@@ -105,12 +104,9 @@ def test_report_of_a_missing_store_exits_2(tmp_path, capsys):
     assert "no trial store at" in capsys.readouterr().err
 
 
-def test_the_real_cli_once_wired(tmp_path, capsys):
+def test_the_real_cli(tmp_path, capsys):
     from autoinsert import cli
 
-    sub = next(a for a in cli.build_parser()._actions if isinstance(a, argparse._SubParsersAction))
-    if "trials" not in sub.choices:
-        pytest.skip("autoinsert.cli does not wire `trials` yet (add_trials/add_report)")
     assert cli.main(_trials(tmp_path, "--json")) == 0
     assert json.loads(capsys.readouterr().out)["n"] == 12
     assert cli.main(_trials(tmp_path, "--misalign", "x=1parsec")) == 2
@@ -125,8 +121,6 @@ def test_the_real_cli_once_wired(tmp_path, capsys):
     ],
 )
 def test_the_tree_registry_refuses_a_bad_tree_before_anything_runs(tmp_path, capsys, argv, message):
-    pytest.importorskip("autoinsert.runner")
-    pytest.importorskip("autoinsert.trees.registry")
     assert main([*argv, "--store", str(tmp_path / "t.db"), "--no-progress"]) == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "t.db").exists()

@@ -9,7 +9,6 @@ from autoinsert.trials.campaign import run_campaign
 from autoinsert.trials.report import PLOTS, write_report
 from autoinsert.trials.store import StoreError
 
-pytest.importorskip("matplotlib")
 
 
 @pytest.fixture(scope="module")
