@@ -32,7 +32,6 @@ import argparse
 import json
 import time
 
-import numpy as np
 
 from autoinsert.robot.bsc import BaseSensorControl, BSCGains
 from autoinsert.robot.model import default_model

@@ -143,7 +143,6 @@ def run(ticks: int, clock: str, fifo: int | None, contact: bool, seed: int, prog
     q = f"?fifo={fifo}" if fifo is not None else ""
     # count deadline misses over the whole run instead of stopping at the first (the backend's default faults)
     robot = open_robot(url + q, VmeConfig(fault_on_deadline_miss=False))
-    compute_layer: list[float] = []
     try:
         robot.configure()
         robot.activate()
