@@ -40,6 +40,7 @@ __all__ = [
     "status_name",
     "check_word",
     "transact",
+    "one_by_one",
     "vme_in",
     "vme_out",
     "TransferCounter",
@@ -144,6 +145,11 @@ def transact(link: VmeLink, ops: Sequence[Op]) -> list[int]:
     native = getattr(link, "transact", None)
     if native is not None:
         return native(ops)
+    return one_by_one(link, ops)
+
+
+def one_by_one(link: VmeLink, ops: Sequence[Op]) -> list[int]:
+    """``ops`` as single ``read16``/``write16`` calls, in order (a link without pipelining)."""
     out = []
     for op in ops:
         if op.kind == READ:

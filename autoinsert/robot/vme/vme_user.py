@@ -34,7 +34,7 @@ import struct
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
-from .link import AddressSpace, Op, READ, Status, VmeError, check_address, check_word
+from .link import AddressSpace, Op, Status, VmeError, check_address, check_word, one_by_one
 
 __all__ = [
     "VME_IOC_MAGIC",
@@ -236,14 +236,7 @@ class VmeUserLink:
                            aspace=aspace, addr=addr)
 
     def transact(self, ops: Sequence[Op]) -> list[int]:
-        out = []
-        for op in ops:
-            if op.kind == READ:
-                out.append(self.read16(op.aspace, op.addr))
-            else:
-                self.write16(op.aspace, op.addr, op.value)
-                out.append(0)
-        return out
+        return one_by_one(self, ops)
 
     def close(self) -> None:
         for fd in self._fds:
