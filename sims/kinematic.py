@@ -174,6 +174,44 @@ def _overlaps(R: np.ndarray, t: np.ndarray, centres: np.ndarray, halves: np.ndar
     return overlap, L
 
 
+class _PairDepths:
+    """:func:`box_depths` of one pose (P, F), with far fewer numpy calls: the hot path of every tick in contact.
+
+    The same 15 axes, but each overlap is computed along the unnormalised axis
+    and divided by its length at the end, and an axis that does not exist
+    (parallel edges) is replaced by the fixed frame's x axis (which is already
+    among the 15, so it cannot change the minimum). Agrees with
+    :func:`box_depths` to rounding (about 1e-16 m); the simulator only ever
+    compares these depths with thresholds and uses them as a lower bound of the
+    distance, never as values that move the plate.
+    """
+
+    def __init__(self, centres: np.ndarray, halves: np.ndarray, fixture_centres: np.ndarray,
+                 fixture_halves: np.ndarray) -> None:
+        self.centres_T = np.ascontiguousarray(centres.T)  # (3, P)
+        self.halves_T = np.ascontiguousarray(halves.T)
+        self.fix_centres_T = np.ascontiguousarray(fixture_centres.T)  # (3, F)
+        self.fix_halves_T = np.ascontiguousarray(fixture_halves.T)
+        self.P, self.F = len(centres), len(fixture_centres)
+
+    def __call__(self, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        L = (_AXES_A @ R.ravel() + _AXES_B).reshape(15, 3)  # unnormalised axes
+        n2 = np.einsum("ad,ad->a", L, L)
+        if n2.min() < 1e-18:  # parallel edges: no such axis; use e_x (row 0) in its place
+            bad = n2 < 1e-18
+            L[bad] = _AXES_B[:3]
+            n2[bad] = 1.0
+        M = L @ R  # the axes in the plate's frame
+        pc = M @ self.centres_T + (L @ t)[:, None]  # (15, P): the plate boxes' centres along each axis
+        ra = np.abs(M) @ self.halves_T  # (15, P)
+        pd = L @ self.fix_centres_T  # (15, F)
+        rb = np.abs(L) @ self.fix_halves_T
+        overlap = ra[:, :, None] + rb[:, None, :]
+        overlap -= np.abs(pd[:, None, :] - pc[:, :, None])
+        overlap /= np.sqrt(n2)[:, None, None]
+        return overlap.min(axis=0)
+
+
 def box_depths(R: np.ndarray, t: np.ndarray, centres: np.ndarray, halves: np.ndarray,
                fixture_centres: np.ndarray, fixture_halves: np.ndarray) -> np.ndarray:
     """Separating-axis penetration depths of boxes sharing a rotation against axis-aligned boxes.
@@ -223,10 +261,12 @@ class KinematicSim:
         V = np.array([np.asarray(b.xyz_m) + np.asarray(b.size_m) / 2 * [sx, sy, sz]
                       for b in rec.plate.boxes_in_plate() for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
         self._r_max = float(np.max(np.linalg.norm(V + self._plate_in_tool[:3, 3], axis=1)))  # from the tool origin
-        self._gap, self._gap_pose = 0.0, None
-        self._cache_pose, self._cache_pairs = None, None
+        self._sat = _PairDepths(self._centres, self._halves, self._fix_centres, self._fix_halves)
+        self._gap, self._gap_pose = 0.0, None  # _gap_pose: the pose of the last full evaluation, as nested lists
+        self._cache_key: list | None = None  # the pose (nested lists) of the cached _pair_depths result
+        self._cache_pairs: np.ndarray | None = None
         self._contacts: list[Contact] = []
-        self._contacts_pose: np.ndarray | None = None
+        self._contacts_key: list | None = None  # the pose (nested lists) the contacts were found at
         self._contact_arrays = (np.zeros((0, 3)), np.zeros((0, 3)))
         self._update_contacts()
 
@@ -245,19 +285,24 @@ class KinematicSim:
         lower bound of the distance), so no pair can overlap. The last result
         is cached by pose.
         """
-        if self._cache_pose is not None and np.array_equal(tool_pose, self._cache_pose):
+        key = tool_pose.tolist()  # list equality is np.array_equal's (0.0 == -0.0, nan != nan)
+        if key == self._cache_key:
             return self._cache_pairs
         if self._gap > 0.0:
-            R = self._gap_pose[:3, :3].T @ tool_pose[:3, :3]
-            c = max(-1.0, min(1.0, (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) / 2.0))
-            d = tool_pose[:3, 3] - self._gap_pose[:3, 3]
-            if math.sqrt(float(d @ d)) + math.acos(c) * self._r_max < self._gap:
+            (a0, a1, a2, a3), (b0, b1, b2, b3), (c0, c1, c2, c3), _ = self._gap_pose
+            (x0, x1, x2, x3), (y0, y1, y2, y3), (z0, z1, z2, z3), _ = key
+            # the trace of (gap rotation)^T (rotation): cos of the angle turned since; the distance moved
+            tr = a0 * x0 + a1 * x1 + a2 * x2 + b0 * y0 + b1 * y1 + b2 * y2 + c0 * z0 + c1 * z1 + c2 * z2
+            c = max(-1.0, min(1.0, (tr - 1.0) / 2.0))
+            dx, dy, dz = x3 - a3, y3 - b3, z3 - c3
+            if math.sqrt(dx * dx + dy * dy + dz * dz) + math.acos(c) * self._r_max < self._gap:
+                self._cache_key, self._cache_pairs = key, None  # the same verdict for the same pose
                 return None
-        R, t = self._in_receptacle(tool_pose[None])
-        pairs = box_depths(R, t, self._centres, self._halves, self._fix_centres, self._fix_halves)[0]
+        X = self._R_inv @ tool_pose
+        pairs = self._sat(X[:3, :3], X[:3, 3])
         worst = float(pairs.max())
-        self._gap, self._gap_pose = (-worst, tool_pose.copy()) if worst < 0.0 else (0.0, None)
-        self._cache_pose, self._cache_pairs = tool_pose.copy(), pairs
+        self._gap, self._gap_pose = (-worst, key) if worst < 0.0 else (0.0, None)
+        self._cache_key, self._cache_pairs = key, pairs
         return pairs
 
     def _depths(self, tools: np.ndarray) -> np.ndarray:
@@ -287,15 +332,19 @@ class KinematicSim:
     def _fcl_contacts(self, tool_pose: np.ndarray, pair_depths: np.ndarray | None) -> list[Contact]:
         if pair_depths is None:
             return []
+        I, J = np.nonzero(pair_depths > 0)
+        if not len(I):
+            return []
         W_plate = tool_pose @ self._plate_in_tool
         out = []
-        for i, j in zip(*np.nonzero(pair_depths > 0)):
+        req, collide, Transform, Result = self._req, fcl.collide, fcl.Transform, fcl.CollisionResult
+        for i, j in zip(I.tolist(), J.tolist()):
             pname, pobj, T = self._plate_objs[i]
             fname, fobj, _ = self._fixture_objs[j]
             W = W_plate @ T
-            pobj.setTransform(fcl.Transform(W[:3, :3], W[:3, 3]))
-            res = fcl.CollisionResult()
-            if fcl.collide(pobj, fobj, self._req, res):
+            pobj.setTransform(Transform(W[:3, :3], W[:3, 3]))
+            res = Result()
+            if collide(pobj, fobj, req, res):
                 for c in res.contacts:
                     # fcl's normal points from the first object (plate box) to the second (fixture box)
                     out.append(Contact(np.asarray(c.pos), -np.asarray(c.normal), float(c.penetration_depth), pname, fname))
@@ -315,7 +364,7 @@ class KinematicSim:
 
     def command(self, target: np.ndarray) -> None:
         T = np.asarray(target, dtype=float)
-        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        if T.shape != (4, 4) or not np.isfinite(T).all():
             from autoinsert.robot.cartesian import TargetError
 
             raise TargetError("target pose must be a finite 4x4 matrix")
@@ -326,22 +375,22 @@ class KinematicSim:
         self._goal = self._tool.copy()
 
     def at_goal(self) -> bool:
-        return bool(np.max(np.abs(self._set - self._goal)) <= 1e-9)
+        return bool(np.abs(self._set - self._goal).max() <= 1e-9)
 
     def tick(self) -> ArmSample:
         dt = self.period_s
         lim = self.config.slew
         new_set = _slew(self._set, self._goal, lim.linear_m_s * dt, lim.angular_rad_s * dt)
-        moved = bool(np.any(new_set[:3, 3] != self._set[:3, 3]))
+        moved = new_set[:3, 3].tolist() != self._set[:3, 3].tolist()
         self._set = new_set
         before = self._tool[:3, 3].copy()
-        if np.array_equal(new_set, self._tool):
+        if new_set.tolist() == self._tool.tolist():
             self._tool = new_set.copy()
         else:
             self._tool = self._move_towards(self._tool, new_set)
         self._last_motion = self._tool[:3, 3] - before if moved else np.zeros(3)
         # the set-point never runs away from a blocked plate (position control would wind up)
-        if np.max(np.abs(self._tool - self._set)) > 1e-9:
+        if np.abs(self._tool - self._set).max() > 1e-9:
             self._set = self._tool.copy()
         self._tick += 1
         return self._sample()
@@ -389,10 +438,11 @@ class KinematicSim:
 
     def _update_contacts(self) -> None:
         """The contacts at the plate's pose (kept while it does not move)."""
-        if self._contacts_pose is not None and np.array_equal(self._tool, self._contacts_pose):
+        key = self._tool.tolist()
+        if key == self._contacts_key:
             return
         self._contacts = self._fcl_contacts(self._tool, self._pair_depths(self._tool))
-        self._contacts_pose = self._tool.copy()
+        self._contacts_key = key
         if self._contacts:
             self._contact_arrays = (np.array([c.normal for c in self._contacts]),
                                     np.array([c.point_m for c in self._contacts]))
@@ -401,20 +451,43 @@ class KinematicSim:
         """Constant-magnitude normal force shared over the contacts, friction against the motion; tool frame."""
         if not contacts:
             return np.zeros(6)
+        # In plain floats, operation for operation what the array version did (the same IEEE results): per-contact
+        # normal force, friction along the sliding direction, the forces summed in order; the products with
+        # matrices (BLAS) and the sum of the moments stay numpy. The moments r x f were an F-ordered array
+        # (fancy-indexed columns), whose sum over the contacts numpy does pairwise: so they are summed as one.
         per = self.config.force_n / len(contacts)
-        N, r = self._contact_arrays
-        r = r - self._tool[:3, 3]
-        f = per * N
+        N, P = self._contact_arrays
+        tx, ty, tz = self._tool[:3, 3].tolist()
         motion = self._last_motion
-        if motion.any():
-            tang = motion[None, :] - (N @ motion)[:, None] * N
-            tn = np.sqrt(np.einsum("ij,ij->i", tang, tang))
-            sliding = tn > 1e-9
-            f[sliding] -= self.config.friction * per * tang[sliding] / tn[sliding, None]
-        f_base = f.sum(axis=0)
-        m = r[:, [1, 2, 0]] * f[:, [2, 0, 1]] - r[:, [2, 0, 1]] * f[:, [1, 2, 0]]  # r x f, row by row
+        sliding = bool(motion.any())
+        if sliding:
+            mx, my, mz = motion.tolist()
+            along = (N @ motion).tolist()
+            mu_per = self.config.friction * per
+        Fx = Fy = Fz = 0.0
+        moments = []
+        for k, ((nx, ny, nz), (px, py, pz)) in enumerate(zip(N.tolist(), P.tolist())):
+            fx, fy, fz = per * nx, per * ny, per * nz
+            if sliding:
+                s = along[k]
+                ux, uy, uz = mx - s * nx, my - s * ny, mz - s * nz
+                un = math.sqrt((ux * ux + uz * uz) + uy * uy)  # numpy's einsum order for a row of three
+                if un > 1e-9:
+                    fx -= mu_per * ux / un
+                    fy -= mu_per * uy / un
+                    fz -= mu_per * uz / un
+            rx, ry, rz = px - tx, py - ty, pz - tz
+            if k == 0:
+                Fx, Fy, Fz = fx, fy, fz
+            else:
+                Fx, Fy, Fz = Fx + fx, Fy + fy, Fz + fz
+            moments.append((ry * fz - rz * fy, rz * fx - rx * fz, rx * fy - ry * fx))
+        M = np.array(moments[0]) if len(moments) == 1 else np.array(moments, order="F").sum(axis=0)
         R = self._tool[:3, :3]
-        return np.concatenate([f_base @ R, m.sum(axis=0) @ R])
+        out = np.empty(6)
+        out[:3] = np.array((Fx, Fy, Fz)) @ R
+        out[3:] = M @ R
+        return out
 
     # ---------------------------------------------------------------- truth
     def plate_pose_in_receptacle(self) -> np.ndarray:

@@ -40,21 +40,28 @@ class Sensing:
         self.bb.set(KEYS.PHASE, "start")
         self.bb.set(KEYS.PEAK_FORCE_N, 0.0)
         self.bb.set(KEYS.COMMAND, None)
-        self._last: np.ndarray | None = None
+        self._last: list[float] | None = None
         self._sum = np.zeros(6)
         self._n_added = 0
         self._same = 0
         self.peak_force_n = 0.0
+        # the storage slots of the keys written every tick (this client has no remappings: its keys are its own)
+        self._slots = tuple(py_trees.blackboard.Blackboard.absolute_name(NAMESPACE, k)
+                            for k in (KEYS.SAMPLE, KEYS.T_S, KEYS.WRENCH, KEYS.FORCE_N, KEYS.PEAK_FORCE_N,
+                                      KEYS.SENSOR_OK))
+        assert all(self.bb.remappings[k] == k and k in self.bb.write for k in self._slots)
 
     def ingest(self, sample: ArmSample) -> None:
         w = np.asarray(sample.wrench_tool, dtype=float)
-        finite = bool(np.isfinite(w).all())
-        sane = finite and float(w[:3] @ w[:3]) < MAX_PLAUSIBLE_N * MAX_PLAUSIBLE_N and not sample.faults
-        if self._last is not None and np.array_equal(w, self._last) and bool((sample.wrench_std > 0).any()):
+        values = w.tolist()
+        finite = all(math.isfinite(v) for v in values)
+        fx, fy, fz = values[:3]
+        sane = finite and (fx * fx + fy * fy) + fz * fz < MAX_PLAUSIBLE_N * MAX_PLAUSIBLE_N and not sample.faults
+        if values == self._last and bool((sample.wrench_std > 0).any()):  # list equality: np.array_equal's
             self._same += 1
         else:
             self._same = 0
-        self._last = w
+        self._last = values
         sane = sane and self._same < FROZEN_TICKS
         if finite:  # a running sum over the decision window (re-summed now and then against drift)
             if len(self.window) == self.window.maxlen:
@@ -68,10 +75,14 @@ class Sensing:
         force = math.sqrt(float(avg[:3] @ avg[:3]))
         if force > self.peak_force_n:
             self.peak_force_n = force
-        bb = self.bb  # attribute writes: the client's access checks, without its name parsing
-        setattr(bb, KEYS.SAMPLE, sample)
-        setattr(bb, KEYS.T_S, sample.t_s)
-        setattr(bb, KEYS.WRENCH, avg)
-        setattr(bb, KEYS.FORCE_N, force)
-        setattr(bb, KEYS.PEAK_FORCE_N, self.peak_force_n)
-        setattr(bb, KEYS.SENSOR_OK, sane)
+        values = (sample, sample.t_s, avg, force, self.peak_force_n, sane)
+        storage = py_trees.blackboard.Blackboard.storage
+        if py_trees.blackboard.Blackboard.activity_stream is None:
+            # what the client's attribute writes end in, without their per-write access checks (done once above)
+            for slot, value in zip(self._slots, values):
+                storage[slot] = value
+        else:  # someone records blackboard activity: write through the client so that it is logged
+            bb = self.bb
+            for key, value in zip((KEYS.SAMPLE, KEYS.T_S, KEYS.WRENCH, KEYS.FORCE_N, KEYS.PEAK_FORCE_N,
+                                   KEYS.SENSOR_OK), values):
+                setattr(bb, key, value)
