@@ -96,4 +96,8 @@ class BaseSensorNoise:
     def sample(self, rng: np.random.Generator | None) -> np.ndarray:
         if rng is None:
             return np.zeros(6)
-        return rng.normal(0.0, 1.0, 6) * np.array([self.force_std_n] * 3 + [self.moment_std_nm] * 3)
+        return rng.normal(0.0, 1.0, 6) * self._std
+
+    @functools.cached_property
+    def _std(self) -> np.ndarray:
+        return np.array([self.force_std_n] * 3 + [self.moment_std_nm] * 3)

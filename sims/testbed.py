@@ -19,6 +19,7 @@ import math
 import os
 import tempfile
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -31,7 +32,7 @@ from autoinsert.robot.kinematics import Kinematics, check_joint_vector
 from autoinsert.robot.model import ModelError, NominalModel, default_model
 from autoinsert.robot.urdf import PAYLOAD_LINK, Box, PayloadBody, urdf_from_model
 
-from .hydraulics import FrictionParams, HydraulicParams, actuator_torque, default_friction, valve_opening
+from .hydraulics import SERVOVALVE_MAX_A, FrictionParams, HydraulicParams, default_friction
 from .sensors import BaseSensorNoise, WristBridgeModel, quantize_resolver
 from .true_arm import ArmErrors, resolver_reading, true_model
 
@@ -164,6 +165,18 @@ class PybulletTestbed(LifecycleMachine):
         self._stiction = np.asarray(self._friction.stiction_nm)
         self._coulomb = np.asarray(self._friction.coulomb_nm)
         self._viscous = np.asarray(self._friction.viscous_nms)
+        # Per-joint constants of the sub-step loop as plain floats: the hydraulics of sims/hydraulics.py
+        # (valve_opening, actuator_torque) evaluated joint by joint, the same operations in the same order.
+        hyd = cfg.hydraulics
+        self._valve_scale = hyd.servovalve_amp_per_volt / SERVOVALVE_MAX_A
+        lag = hyd.spool_lag_s
+        self._alpha = None if lag <= 0 else min(1.0, cfg.physics.time_step_s / lag)
+        self._joint_consts = list(zip(
+            (self._gain * self._tmax / self._wmax).tolist(),  # B = gain tau_max / omega_max
+            self._wmax.tolist(), self._tmax.tolist(), self._viscous.tolist(),
+            self._stiction.tolist(), self._coulomb.tolist(),
+        ))
+        self._stick_speed = float(self._friction.stick_speed_rad_s)
         if self._client is not None:
             pb.disconnect(self._client)
         self._client = pb.connect(pb.DIRECT)
@@ -171,7 +184,8 @@ class PybulletTestbed(LifecycleMachine):
         q0 = np.asarray(cfg.q0_rad if cfg.q0_rad is not None else self.ready_pose(), dtype=float)
         self._reset_arm(q0)
         self._cmd = np.zeros(6)
-        self._spool = np.zeros(6)
+        self._spool = [0.0] * 6
+        self._hold_sent: list[float] | None = None  # the friction forces last given to the velocity motors
         self._hydraulics_on = True
         self._tick = 0
         self._t = 0.0
@@ -233,8 +247,24 @@ class PybulletTestbed(LifecycleMachine):
         self._payload_link = names.get(PAYLOAD_LINK)
         self._tool_fid = self._truth_kin.frame_id("tool")
         self._sensor_fid = self._truth_kin.frame_id("wrist_sensor")
+        # external forces for the RNEA: zero on every joint but the sixth, which is set each tick
+        self._fext = [pin.Force.Zero() for _ in range(self._truth_kin.pin_model.njoints)]
+        if self._payload is not None:
+            self._payload_com = np.asarray(self._payload.com_m)
+            self._payload_weight = np.asarray(self.model.gravity_m_s2) * self._payload.mass_kg
+        # the hidden resolver errors as arrays, for true_arm.resolver_reading (converted once, not every tick)
+        err = self.config.errors
+        self._errors_arrays = SimpleNamespace(
+            joint_offset_rad=np.asarray(err.joint_offset_rad),
+            joint_compliance_rad_per_nm=np.asarray(err.joint_compliance_rad_per_nm),
+            cyclic_error_rad=np.asarray(err.cyclic_error_rad),
+        )
+        # the fixed frames truth() reports the plate in (computed once, the same values as each time)
+        self._rec_inv = np.linalg.inv(rec.pose_in_base()) if rec is not None else None
+        self._plate_in_tool = rec.plate.plate_in_tool() if rec is not None else None
 
     def _reset_arm(self, q: np.ndarray) -> None:
+        self._hold_sent = None  # give the friction motors their forces again at the next powered step
         for j, qi in zip(self._joints, q):
             pb.resetJointState(self._arm, j, float(qi), 0.0, physicsClientId=self._client)
 
@@ -258,6 +288,9 @@ class PybulletTestbed(LifecycleMachine):
         self._require(Lifecycle.INACTIVE, Lifecycle.ACTIVE, Lifecycle.ERROR, what="read()")
         powered = self._lifecycle is Lifecycle.ACTIVE and self._hydraulics_on
         dt = self.config.physics.time_step_s
+        if powered:  # the latched command's valve current, as an opening in [-1, 1]
+            k = self._valve_scale
+            self._valve_target = [min(max(v * k, -1.0), 1.0) for v in self._cmd.tolist()]
         for _ in range(self._substeps):
             self._substep(powered, dt)
         self._tick += 1
@@ -280,26 +313,41 @@ class PybulletTestbed(LifecycleMachine):
     def _substep(self, powered: bool, dt: float) -> None:
         c, arm, js = self._client, self._arm, self._joints
         states = pb.getJointStates(arm, js, physicsClientId=c)
-        v = np.fromiter((st[1] for st in states), float, 6)
         if powered:
             self._lock_q = None
-            self._spool = valve_opening(self._cmd, self._spool, dt, self.config.hydraulics)
-            tau = actuator_torque(self._spool, v, self._wmax, self._tmax, self._gain) - self._viscous * v
-            hold = np.where(np.abs(v) < self._friction.stick_speed_rad_s, self._stiction, self._coulomb)
-            pb.setJointMotorControlArray(
-                arm, js, pb.VELOCITY_CONTROL, targetVelocities=self._zeros, forces=hold.tolist(), physicsClientId=c
-            )
-            pb.setJointMotorControlArray(arm, js, pb.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=c)
+            # the spool lags the valve current (hydraulics.valve_opening), the actuator makes B (w_max s - qdot)
+            # clipped at the rating minus the viscous drag (hydraulics.actuator_torque), friction holds
+            alpha, stick = self._alpha, self._stick_speed
+            spool, tau, hold = [], [], []
+            for s, t, st, (b, wmax, tmax, visc, stiction, coulomb) in zip(
+                self._spool, self._valve_target, states, self._joint_consts
+            ):
+                if alpha is not None:
+                    s = s + alpha * (t - s)
+                else:
+                    s = t
+                vj = st[1]
+                spool.append(s)
+                tau.append(min(max(b * (wmax * s - vj), -tmax), tmax) - visc * vj)
+                hold.append(stiction if abs(vj) < stick else coulomb)
+            self._spool = spool
+            if hold != self._hold_sent:  # the friction motors keep their settings from step to step
+                pb.setJointMotorControlArray(
+                    arm, js, pb.VELOCITY_CONTROL, targetVelocities=self._zeros, forces=hold, physicsClientId=c
+                )
+                self._hold_sent = hold
+            pb.setJointMotorControlArray(arm, js, pb.TORQUE_CONTROL, forces=tau, physicsClientId=c)
         else:
             # Valves centred, supply off: the pilot-operated check valves lock the joints where they are.
-            self._spool = np.zeros(6)
+            self._spool = [0.0] * 6
+            self._hold_sent = None  # the position lock replaces the friction motors
             if self._lock_q is None:
                 self._lock_q = [st[0] for st in states]
             pb.setJointMotorControlArray(
                 arm, js, pb.POSITION_CONTROL, targetPositions=self._lock_q, targetVelocities=self._zeros,
                 forces=self._tmax.tolist(), physicsClientId=c,
             )
-        self._prev_v = v
+        self._prev_v = [st[1] for st in states]
         pb.stepSimulation(physicsClientId=c)
 
     def _contacts(self) -> tuple[np.ndarray, tuple[tuple[np.ndarray, np.ndarray, float], ...]]:
@@ -320,10 +368,14 @@ class PybulletTestbed(LifecycleMachine):
         # External wrench on joint 6 (which carries the payload), in its local frame.
         kin.update(q)
         o_m6 = kin.data.oMi[6]
-        f_world = pin.Force.Zero()
+        # the sum of Force(f, p x f) over the contacts, added in the same order in floats (as Eigen does)
+        fx = fy = fz = mx = my = mz = 0.0
         for point, force, _ in contacts:
-            f_world += pin.Force(force, _cross(point, force))
-        fext = [pin.Force.Zero() for _ in range(kin.pin_model.njoints)]
+            (px, py, pz), (gx, gy, gz) = point.tolist(), force.tolist()
+            fx, fy, fz = fx + gx, fy + gy, fz + gz
+            mx, my, mz = mx + (py * gz - pz * gy), my + (pz * gx - px * gz), mz + (px * gy - py * gx)
+        f_world = pin.Force(np.array((fx, fy, fz)), np.array((mx, my, mz)))
+        fext = self._fext
         fext[6] = o_m6.actInv(f_world)
         tau = pin.rnea(kin.pin_model, kin.data, q, v, a, fext)
         # Base sensor: the wrench the arm exerts on its base = -(wrench base -> link 1), at the base origin.
@@ -335,7 +387,7 @@ class PybulletTestbed(LifecycleMachine):
             bias, rotvec = self.config.wrist_errors
             R = pin.exp3(np.asarray(rotvec, dtype=float))
             sensed = np.concatenate([R.T @ wrist[:3], R.T @ wrist[3:]]) + np.asarray(bias, dtype=float)
-        reading = resolver_reading(q, tau, self.config.errors)
+        reading = resolver_reading(q, tau, self._errors_arrays)
         q_meas = quantize_resolver(reading, self.model.resolver_counts_per_rev)
         rng = self._rng
         self._last_truth = (q, v, tau, f_world, contacts, wrist)
@@ -355,8 +407,8 @@ class PybulletTestbed(LifecycleMachine):
         f = f_contact_world
         if self._payload is not None:
             o_mt = kin.data.oMf[self._tool_fid]
-            com = o_mt.act(np.asarray(self._payload.com_m))
-            grav = np.asarray(self.model.gravity_m_s2) * self._payload.mass_kg
+            com = o_mt.act(self._payload_com)
+            grav = self._payload_weight
             f = f + pin.Force(grav, _cross(com, grav))
         w = o_ms.actInv(f)
         return np.concatenate([w.linear, w.angular])
@@ -386,8 +438,7 @@ class PybulletTestbed(LifecycleMachine):
         plate_pose = None
         rec = self.config.receptacle
         if rec is not None and self._payload is not None and self._payload.name == "plate":
-            plate_in_tool = rec.plate.plate_in_tool()
-            plate_pose = np.linalg.inv(rec.pose_in_base()) @ tool @ plate_in_tool
+            plate_pose = self._rec_inv @ tool @ self._plate_in_tool
         w_tool = pin.SE3(np.eye(3), o_mt.translation).actInv(f_world)
         return SimTruth(
             t_s=self._t,
@@ -424,10 +475,13 @@ def contact_forces_on_a(points: Any, body_a: int, body_b: int) -> list[tuple[np.
     """
     friction_sign = 1.0 if body_a < body_b else -1.0
     out = []
-    for p in points:
-        friction = np.asarray(p[11]) * p[10] + np.asarray(p[13]) * p[12]
-        force = np.asarray(p[7]) * p[9] + friction_sign * friction
-        out.append((np.asarray(p[5]), force, float(p[9])))
+    for p in points:  # in floats, the same operations as (d1 f1 + d2 f2) and n fn + sign friction on 3-vectors
+        (n0, n1, n2), fn = p[7], p[9]
+        (a0, a1, a2), f1, (b0, b1, b2), f2 = p[11], p[10], p[13], p[12]
+        force = np.array((n0 * fn + friction_sign * (a0 * f1 + b0 * f2),
+                          n1 * fn + friction_sign * (a1 * f1 + b1 * f2),
+                          n2 * fn + friction_sign * (a2 * f1 + b2 * f2)))
+        out.append((np.asarray(p[5]), force, float(fn)))
     return out
 
 
