@@ -90,6 +90,16 @@ def joint_torques_from_base_wrench(wrench: np.ndarray, origins_m: np.ndarray, ax
     return -np.sum(a * moment_at_o, axis=1)
 
 
+def _joint_torques(w: np.ndarray, o: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """:func:`joint_torques_from_base_wrench` without the argument checks (the controller's per-tick path)."""
+    f0, f1, f2 = float(w[0]), float(w[1]), float(w[2])
+    ox, oy, oz = o[:, 0], o[:, 1], o[:, 2]
+    mx = w[3] - (oy * f2 - oz * f1)
+    my = w[4] - (oz * f0 - ox * f2)
+    mz = w[5] - (ox * f1 - oy * f0)
+    return -(a[:, 0] * mx + a[:, 1] * my + a[:, 2] * mz)
+
+
 def joint_axes_and_origins(kin: Kinematics, q_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Origins [m] and unit axes of the six joints in base axes at ``q_rad`` (nominal pinocchio FK).
 
@@ -101,12 +111,13 @@ def joint_axes_and_origins(kin: Kinematics, q_rad: np.ndarray) -> tuple[np.ndarr
     pin.forwardKinematics(m, d, q)
     n = m.njoints - 1
     origins = np.empty((n, 3))
-    axes = np.empty((n, 3))
-    local = _local_axes(kin)
+    rotations = np.empty((n, 3, 3))
+    oMi = d.oMi
     for i in range(n):
-        placement = d.oMi[i + 1]
+        placement = oMi[i + 1]
         origins[i] = placement.translation
-        axes[i] = placement.rotation @ local[i]
+        rotations[i] = placement.rotation
+    axes = np.einsum("nij,nj->ni", rotations, _local_axes(kin))
     return origins, axes
 
 
@@ -246,7 +257,7 @@ class BaseSensorControl:
         if self._ref_wrench is None:
             raise RuntimeError("BaseSensorControl: call reset(state) before using the controller")
         origins, axes = joint_axes_and_origins(self.kin, q_rad)
-        return joint_torques_from_base_wrench(np.asarray(wrench) - self._ref_wrench, origins, axes)
+        return _joint_torques(np.asarray(wrench, dtype=float) - self._ref_wrench, origins, axes)
 
     def step(self, state: RobotState, q_des_rad: np.ndarray) -> ValveCommand:
         """Valve voltages for this tick from the resolver error and the base-sensor torque estimate."""
@@ -261,12 +272,14 @@ class BaseSensorControl:
         dtau_hat = self.torque_change(q, self._wrench_f)
         e = q_des - q
         run = np.abs(e) >= self.gains.hold_band_rad
-        self._outer_i = np.where(run, np.clip(self._outer_i + self._ki * e * dt, -self._outer_lim, self._outer_lim), self._outer_i)
+        # np.minimum(np.maximum(...)) is np.clip, without its per-call overhead
+        self._outer_i = np.where(run, np.minimum(np.maximum(self._outer_i + self._ki * e * dt, -self._outer_lim), self._outer_lim),
+                                 self._outer_i)
         dtau_des = self._kp * e + self._outer_i
         err = dtau_des - self._w_est * dtau_hat
         lim = self.gains.inner_integral_limit_v
-        self._inner_i = np.where(run, np.clip(self._inner_i + self._kti * err * dt, -lim, lim), self._inner_i)
-        v = np.clip(self._inner_i + self._kt * err, -DAC_LIMIT_V, DAC_LIMIT_V)
+        self._inner_i = np.where(run, np.minimum(np.maximum(self._inner_i + self._kti * err * dt, -lim), lim), self._inner_i)
+        v = np.minimum(np.maximum(self._inner_i + self._kt * err, -DAC_LIMIT_V), DAC_LIMIT_V)
         self._last_v = v
         self.torque_estimate_nm = dtau_hat
         self.torque_desired_nm = dtau_des

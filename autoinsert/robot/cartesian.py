@@ -84,6 +84,8 @@ class SlewLimits:
 
 def slew_step(current: np.ndarray, goal: np.ndarray, max_linear_m: float, max_angle_rad: float) -> np.ndarray:
     """Move the 4x4 ``current`` towards ``goal`` by at most the given translation and rotation."""
+    if np.array_equal(current, goal):
+        return np.array(current, dtype=float)  # holding: what the general path gives (a zero step), without it
     c = pin.SE3(current[:3, :3], current[:3, 3])
     g = pin.SE3(goal[:3, :3], goal[:3, 3])
     dp = g.translation - c.translation

@@ -82,11 +82,20 @@ def _model_hash(model: NominalModel) -> str:
 
 def gec_features(q_rad: np.ndarray, g_knm: np.ndarray, order: int) -> np.ndarray:
     """(7, F) feature values per frame for one pose; the tool frame uses joint 6's angle and load."""
-    qk = np.append(q_rad, q_rad[5])
-    gk = np.append(g_knm, g_knm[5])
-    one = np.ones(7)
-    cols = {"1": one, "q": qk, "g": gk, "q^2": qk**2, "q*g": qk * gk, "g^2": gk**2}
-    return np.stack([cols[f] for f in FEATURES[order]], axis=1)
+    names = FEATURES[order]
+    out = np.empty((7, len(names)))
+    qk = out[:, 1] if order else np.empty(7)
+    gk = out[:, 2] if order else np.empty(7)
+    qk[:6] = q_rad
+    qk[6] = q_rad[5]
+    gk[:6] = g_knm
+    gk[6] = g_knm[5]
+    out[:, 0] = 1.0
+    if order == 2:
+        np.multiply(qk, qk, out=out[:, 3])
+        np.multiply(qk, gk, out=out[:, 4])
+        np.multiply(gk, gk, out=out[:, 5])
+    return out
 
 
 class _Regressor:
@@ -101,6 +110,18 @@ class _Regressor:
         if payload not in self._kin:
             self._kin[payload] = Kinematics(self.model, payload)
         return self._kin[payload].gravity_torque(q) / 1000.0
+
+    def base_rows(self, q: np.ndarray) -> np.ndarray:
+        """The (3, 42) position regressor of the 42 generalized errors at ``q`` (before the features)."""
+        k = self._geom
+        pin.forwardKinematics(k.pin_model, k.data, q)
+        fid = k.frame_id("tool")
+        pin.updateFramePlacement(k.pin_model, k.data, fid)
+        base = np.empty((3, 42))
+        base[:, :36] = pin.computeFrameKinematicRegressor(k.pin_model, k.data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
+        base[:, 36:39] = k.data.oMf[fid].rotation  # tool-frame translation errors, in tool axes
+        base[:, 39:] = 0.0
+        return base
 
     def position_and_rows(self, q: np.ndarray, payload: str, order: int) -> tuple[np.ndarray, np.ndarray]:
         """Nominal tool position (3,) and the regressor rows (3, 7*6*F) at ``q``."""
@@ -160,9 +181,21 @@ class GECModel:
     created: str = ""
 
     def predict_error(self, q_rad: np.ndarray, payload: str) -> np.ndarray:
-        """Predicted real-minus-nominal tool position [m] at resolver angles ``q_rad``."""
-        _, rows = self._regressor().position_and_rows(np.asarray(q_rad, dtype=float), payload, self.order)
-        return rows @ self.coefficients
+        """Predicted real-minus-nominal tool position [m] at resolver angles ``q_rad``.
+
+        The same sum as ``rows @ coefficients`` (:meth:`_Regressor.position_and_rows`),
+        contracted over the features first: the 3 x 42 kinematic regressor times
+        the 42 feature-weighted coefficients (the per-tick path of the position layer).
+        """
+        q = np.asarray(q_rad, dtype=float)
+        reg = self._regressor()
+        base = reg.base_rows(q)  # (3, 42)
+        feats = gec_features(q, reg.gravity_knm(q, payload), self.order)  # (7, F)
+        coef = self.__dict__.get("_coef3")
+        if coef is None:
+            coef = self.coefficients.reshape(7, 6, -1)
+            object.__setattr__(self, "_coef3", coef)
+        return base @ np.einsum("fck,fk->fc", coef, feats).ravel()
 
     def predict_position(self, q_rad: np.ndarray, payload: str) -> np.ndarray:
         p, rows = self._regressor().position_and_rows(np.asarray(q_rad, dtype=float), payload, self.order)

@@ -8,6 +8,7 @@ returning an approximate answer silently.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,6 +43,15 @@ def pose_matrix(position_m: np.ndarray, rotation: np.ndarray) -> np.ndarray:
     return T
 
 
+def _limits(kin: Kinematics) -> tuple[np.ndarray, np.ndarray]:
+    """The joint limits as arrays (cached on the kinematics: the model is frozen)."""
+    cached = kin.__dict__.get("_ik_limits")
+    if cached is None:
+        cached = (np.array(kin.model.lower_rad, dtype=float), np.array(kin.model.upper_rad, dtype=float))
+        kin.__dict__["_ik_limits"] = cached
+    return cached
+
+
 def solve_ik(
     kin: Kinematics,
     target: np.ndarray,
@@ -58,24 +68,29 @@ def solve_ik(
     if target.shape != (4, 4) or not np.all(np.isfinite(target)):
         raise IKError("target pose must be a finite 4x4 matrix")
     goal = pin.SE3(target[:3, :3], target[:3, 3])
-    lo = np.array(kin.model.lower_rad)
-    hi = np.array(kin.model.upper_rad)
-    q = np.clip(np.asarray(q_seed_rad, dtype=float), lo, hi)
+    lo, hi = _limits(kin)
+    q = np.minimum(np.maximum(np.asarray(q_seed_rad, dtype=float), lo), hi)
     fid = kin.frame_id(frame)
+    model, data = kin.pin_model, kin.data
+    damp = damping * np.eye(6)
+    local = pin.ReferenceFrame.LOCAL
+    tol_m2, tol_rad2 = tol_m * tol_m, tol_rad * tol_rad
     err = np.zeros(6)
     for it in range(1, max_iter + 1):
-        kin.update(q)
-        current = kin.data.oMf[fid]
-        err = pin.log6(current.actInv(goal)).vector  # error in the frame's local axes
-        if np.linalg.norm(err[:3]) < tol_m and np.linalg.norm(err[3:]) < tol_rad:
-            return IKResult(q, float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:])), it)
-        J = pin.computeFrameJacobian(kin.pin_model, kin.data, q, fid, pin.ReferenceFrame.LOCAL)
-        J = pin.Jlog6(current.actInv(goal)) @ J
-        dq = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(6), err)
-        step = np.linalg.norm(dq)
+        # one kinematic pass gives the frame placement and the joint Jacobians
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacement(model, data, fid)
+        delta = data.oMf[fid].actInv(goal)
+        err = pin.log6(delta).vector  # error in the frame's local axes
+        ep, er = err[:3], err[3:]
+        if float(ep @ ep) < tol_m2 and float(er @ er) < tol_rad2:
+            return IKResult(q, math.sqrt(float(ep @ ep)), math.sqrt(float(er @ er)), it)
+        J = pin.Jlog6(delta) @ pin.getFrameJacobian(model, data, fid, local)
+        dq = J.T @ np.linalg.solve(J @ J.T + damp, err)
+        step = math.sqrt(float(dq @ dq))
         if step > 0.3:
             dq *= 0.3 / step
-        q = np.clip(q + dq, lo, hi)
+        q = np.minimum(np.maximum(q + dq, lo), hi)
     raise IKError(
         f"no joint solution within the limits reaches the pose (residual {np.linalg.norm(err[:3]) * 1e3:.1f} mm, "
         f"{np.degrees(np.linalg.norm(err[3:])):.2f} deg after {max_iter} iterations)"

@@ -45,24 +45,28 @@ handler then reports the sensors not sane and the tree fails safe):
 - ``encoder_frozen``: (a) a count's copy sequence did not advance over two
   ticks although the heartbeat did (the copy of that encoder stalled; two
   ticks because the 7-bit sequence can alias once when the PLC scans a
-  multiple of 128 times in a tick), or (b) a joint's count
-  has not changed while its valve command moved by more than
-  ``frozen_swing_v`` (3 V) since it last changed. The rule: a joint at rest
-  needs its valve within its friction band of the load; on this arm the
-  stiction (30 % of the rated torque, against a stall torque of about 41 %
-  of the rating per volt) makes that band about 1.5 V wide. A command that
-  swings twice that with not one count of motion means the resolver (or
-  its R/D converter) no longer reports the joint, or the joint is jammed
-  solid; stopping is right in both cases. A frozen encoder on a joint that
-  is not being driven is harmless and undetectable (nothing asks it to move).
-  Limits of (b), measured on the emulator (BSC moving the tool 5 cm, one
-  joint's counter frozen): joints 2-4 trip after 21-34 ticks, having run
-  3-11 deg; joint 1 after 330 ticks and 13 deg; joint 5 (fast, lightly
-  loaded: it runs away on a valve inside the 3 V bound) was not caught in
-  4 s. Legitimate BSC moves were seen holding up to 2.5 V of swing without a
-  count change, hence no lower bound. Catching these needs redundancy: the
-  R/D converter's loss-of-signal outputs on a PMAC input, or a base/wrist
-  wrench consistency check against the nominal model.
+  multiple of 128 times in a tick), or (b) the valve drives a joint past
+  everything that may be holding it, yet its count does not move
+  (:class:`FrozenEncoderMonitor`). The servovalve makes the actuator close to
+  a velocity source: a joint stays put only while the valve's stall torque
+  is within the joint's friction of the torque the joint carries. That
+  torque is *measured*: the nominal links' holding torque plus the eq. 3-7
+  projection of the base wrench they do not explain (payload, contact, a push
+  against the fixture), so a joint stalled against the fixture carries the
+  push and shows no drive, while a joint whose resolver stopped reporting
+  runs free on the whole valve torque. The speed that the drive beyond
+  friction implies is integrated (over a 0.3 s window) into the motion the
+  joint must have made without a count; more than
+  ``frozen_motion_counts`` (4) counts of it is the fault. Measured on the
+  emulator (tests/robot/vme): a BSC ramp of 5 deg/s on one joint, its
+  counter stuck from the start, trips after 13-34 ticks (0.13-0.34 s) on every joint;
+  no alarm holding still, on BSC moves, or with the plate driven 10-12 cm
+  into the rails and slid along them. Limit: the base sensor resolves the
+  wrist joints' torques poorly in a jam (joint 6: 68 Nm against the moments
+  of the whole arm), so joints 5 and 6 are not judged while another joint is
+  stalled pushing against something (``frozen_contact_gated``): a frozen
+  wrist encoder in contact is caught once the contact ends. A frozen encoder
+  on a joint that is not driven is harmless and undetectable.
 - ``encoder_inconsistent``: a count was still mid-copy after every re-read.
 - ``adc_timeout``: the scan had not finished after ``adc_max_polls`` polls.
 - ``plc_watchdog``: the PMAC reports its watchdog PLC tripped (bit 15 of the
@@ -84,6 +88,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
 from ..interface import Lifecycle, LifecycleMachine, RobotState, ValveCommand
 from ..model import NominalModel, default_model
@@ -131,7 +136,13 @@ class VmeConfig:
     max_retries: int = 3
     heartbeat_stale_ticks: int = 1
     copy_stall_ticks: int = 2
-    frozen_swing_v: float = 3.0
+    frozen_motion_counts: float = 4.0
+    frozen_stall_frac_per_v: float = 0.415
+    frozen_speed_frac_per_v: float = 0.104
+    frozen_friction_frac: float = 0.30
+    frozen_margin_frac: tuple[float, ...] = (0.10, 0.10, 0.10, 0.10, 0.10, 0.10)
+    frozen_window_s: float = 0.3
+    frozen_contact_gated: tuple[bool, ...] = (False, False, False, False, True, True)
     fault_on_deadline_miss: bool = True
     transfer_budget: int = 50
     history: int = 1 << 16
@@ -139,36 +150,158 @@ class VmeConfig:
     def __post_init__(self) -> None:
         if self.heartbeat_stale_ticks < 1:
             raise ValueError(f"VmeConfig.heartbeat_stale_ticks: expected >= 1, got {self.heartbeat_stale_ticks!r}")
-        if not (math.isfinite(self.frozen_swing_v) and self.frozen_swing_v > 0):
-            raise ValueError(f"VmeConfig.frozen_swing_v: expected a voltage > 0, got {self.frozen_swing_v!r}")
+        for name in ("frozen_motion_counts", "frozen_stall_frac_per_v", "frozen_speed_frac_per_v", "frozen_window_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"VmeConfig.{name}: expected a number > 0, got {v!r}")
+        if not (math.isfinite(self.frozen_friction_frac) and self.frozen_friction_frac >= 0):
+            raise ValueError(f"VmeConfig.frozen_friction_frac: expected a fraction >= 0, got {self.frozen_friction_frac!r}")
+        if len(self.frozen_contact_gated) != self.pmac.axes:
+            raise ValueError(f"VmeConfig.frozen_contact_gated: expected {self.pmac.axes} flags, got {self.frozen_contact_gated!r}")
+        m = self.frozen_margin_frac
+        if len(m) != self.pmac.axes or not all(math.isfinite(x) and x >= 0 for x in m):
+            raise ValueError(f"VmeConfig.frozen_margin_frac: expected {self.pmac.axes} fractions >= 0, got {m!r}")
 
 
 class FrozenEncoderMonitor:
-    """Rule (b) of ``encoder_frozen``: the valve command swung ``swing_v`` with the count unchanged."""
+    """Rule (b) of ``encoder_frozen``: the valve drives a joint past its friction, yet its count does not move.
 
-    def __init__(self, axes: int = 6, swing_v: float = 3.0) -> None:
-        self.swing_v = float(swing_v)
+    The servovalve makes the actuator close to a velocity source: at stall it
+    produces ``T`` = ``stall_frac_per_v`` x the rated torque per volt (up to
+    the rating), and the joint runs at ``(drive - friction) / B`` where
+    ``drive = clip(T V) - tau_load`` and ``B = T / (speed_frac_per_v x
+    slew rate)`` is the pressure-flow damping. A joint can stay put only
+    while ``|drive|`` is within its friction (stiction, ``friction_frac`` of
+    the rating): against a fixture the load grows with the push, so the drive
+    stays inside the friction however far the valve is opened.
+
+    ``tau_load`` is the torque the joint carries, measured, not modelled: the
+    nominal holding torque of the arm's own links (pinocchio, no payload) plus
+    the eq. 3-7 projection on the joint of the base wrench's residual against
+    the nominal arm's gravity wrench. Everything outboard the links do not
+    explain (the payload, a contact, a push against the fixture) appears in that
+    residual and is carried by the joint, so a joint pushing against the
+    fixture has a large ``tau_load`` and no drive, while a joint whose resolver
+    stopped reporting runs free: its load is the gravity it always had and the
+    drive is the whole valve torque.
+
+    Because a contact's reaction can only hold a joint, never drive it, the
+    valve is compared with the whole range between the nominal links' torque
+    and the measured one (the drive is the valve's distance from that range):
+    a large measured load is taken as what may be holding the joint, never as
+    what pushes it. The measured load is low-pass filtered (``filter_s``), and
+    the implied speed follows the actuator's time constant (the same filter).
+
+    Each tick the speed the drive implies beyond friction plus a margin
+    (``margin_frac`` of the rating per joint: base-sensor noise, model
+    errors, accelerations) is integrated into the motion the joint must have
+    made since its count last changed (leaking with ``window_s``, so that a
+    marginal excess held for a long stall does not add up); more than
+    ``motion_counts`` resolver counts of it without a count is the fault.
+    Joints in ``contact_gated`` are not judged while another joint is stalled
+    (no count for 5 ticks) with its valve 1.5 friction bands from its nominal
+    load and the measured load explaining it, and for 1 s after: the base
+    sensor does not resolve their torques in a jam. The friction bound makes the
+    expected motion a lower bound of the real one, so a joint that moves
+    legitimately changes its count first.
+    """
+
+    def __init__(self, model: NominalModel, step_rad: float, period_s: float, *, motion_counts: float = 4.0,
+                 stall_frac_per_v: float = 0.415, speed_frac_per_v: float = 0.104, friction_frac: float = 0.30,
+                 margin_frac: tuple[float, ...] = (0.10,) * 6, window_s: float = 0.3, filter_s: float = 0.02,
+                 contact_gated: tuple[bool, ...] = (False,) * 5 + (True,)) -> None:
+        from ..kinematics import Kinematics
+
+        self.kin = Kinematics(model, None)  # the arm's own links: the payload is part of the measured residual
+        tmax = np.array([j.max_torque_nm for j in model.joints], dtype=float)
+        wmax = np.array([j.max_speed_rad_s for j in model.joints], dtype=float)
+        self.stall_per_v = stall_frac_per_v * tmax  # Nm/V at stall
+        self.tmax = tmax
+        self.damping = self.stall_per_v / (speed_frac_per_v * wmax)  # B [Nm s/rad]
+        self.band = (friction_frac + np.asarray(margin_frac, dtype=float)) * tmax
+        self.limit_rad = float(motion_counts) * step_rad
+        self.period_s = float(period_s)
+        axes = len(tmax)
         self.ref_counts = np.zeros(axes, dtype=np.int64)
-        self.ref_volts = np.zeros(axes)
+        self.expected_rad = np.zeros(axes)
+        self.drive_nm = np.zeros(axes)
+        self.load_nm = np.zeros(axes)
+        self._load_f: np.ndarray | None = None
+        self._speed = np.zeros(axes)
+        self.gated = np.asarray(contact_gated, dtype=bool)
+        self._contact_hold = max(1, int(round(1.0 / self.period_s)))
+        self._contact_ticks = 0
+        self._still = np.zeros(axes, dtype=int)
+        self._alpha = 1.0 - math.exp(-self.period_s / filter_s) if filter_s > 0 else 1.0
+        self._leak = math.exp(-self.period_s / window_s)
         self.armed = False
+        self._zero = np.zeros(axes)
 
-    def reset(self, counts: np.ndarray, volts: np.ndarray) -> None:
+    def reset(self, counts: np.ndarray) -> None:
         self.ref_counts = np.array(counts, dtype=np.int64)
-        self.ref_volts = np.array(volts, dtype=float)
+        self.expected_rad[:] = 0.0
+        self._load_f = None
+        self._speed = np.zeros_like(self.expected_rad)
+        self._contact_ticks = 0
+        self._still = np.zeros(len(self.expected_rad), dtype=int)
         self.armed = True
 
-    def update(self, counts: np.ndarray, volts_applied: np.ndarray) -> int | None:
+    def load_torque(self, q_rad: np.ndarray, base_wrench: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The nominal links' holding torques [Nm], and the torques the joints carry (holding sign): those plus
+        eq. 3-7 of the base wrench the nominal links do not explain."""
+        from ..bsc import _joint_torques, _local_axes
+
+        m, d = self.kin.pin_model, self.kin.data
+        tau_g = pin.rnea(m, d, q_rad, self._zero, self._zero).copy()  # and the link forces d.f
+        pin.forwardKinematics(m, d, q_rad)  # rnea leaves d.oMi incomplete: the placements from here
+        f1 = d.oMi[1].act(d.f[1])
+        w_g = -np.concatenate([f1.linear, f1.angular])  # the nominal arm's gravity wrench on its base
+        n = len(self.tmax)
+        origins = np.empty((n, 3))
+        rotations = np.empty((n, 3, 3))
+        for i in range(n):
+            placement = d.oMi[i + 1]
+            origins[i] = placement.translation
+            rotations[i] = placement.rotation
+        axes = np.einsum("nij,nj->ni", rotations, _local_axes(self.kin))
+        return tau_g, tau_g + _joint_torques(np.asarray(base_wrench, dtype=float) - w_g, origins, axes)
+
+    def update(self, counts: np.ndarray, q_rad: np.ndarray, base_wrench: np.ndarray, volts_applied: np.ndarray) -> int | None:
         """The first joint (0-based) that looks frozen, or None. ``volts_applied``: the command of the last period."""
         if not self.armed:
-            self.reset(counts, volts_applied)
+            self.reset(counts)
             return None
+        tau_g, load = self.load_torque(q_rad, base_wrench)
+        if self._load_f is None:
+            self._load_f = load
+        load = self._load_f = self._load_f + self._alpha * (load - self._load_f)  # low-pass: sensor noise, impacts
+        valve = np.minimum(np.maximum(self.stall_per_v * np.asarray(volts_applied, dtype=float), -self.tmax), self.tmax)
+        # absolute: the valve's stall torque outside everything that may be holding the joint
+        lo, hi = np.minimum(tau_g, load), np.maximum(tau_g, load)
+        drive = np.where(valve > hi, valve - hi, np.where(valve < lo, valve - lo, 0.0))
+        self.load_nm, self.drive_nm = load, drive
+        speed = np.maximum(np.abs(drive) - self.band, 0.0) / self.damping
+        # joints whose torque the base sensor resolves poorly (the wrist roll: 68 Nm against the moments of the
+        # whole arm) are not judged while another joint pushes against something: its valve is outside its
+        # friction band about the nominal links' load, and the measured load explains it (contact, a jam)
         moved = counts != self.ref_counts
+        self._still = np.where(moved, 0, self._still + 1)
+        pushing = (np.abs(valve - tau_g) > 1.5 * self.band) & (np.abs(drive) <= self.band) & (self._still >= 5) & ~self.gated
+        if np.any(pushing):
+            self._contact_ticks = self._contact_hold
+        elif self._contact_ticks > 0:
+            self._contact_ticks -= 1
+        if self._contact_ticks > 0:
+            speed = np.where(self.gated, 0.0, speed)
+        # the joint takes the actuator's time constant to reach that speed (spool, pressure build-up, inertia)
+        self._speed = self._speed + self._alpha * (speed - self._speed)
+        speed = self._speed
         self.ref_counts[moved] = counts[moved]
-        self.ref_volts[moved] = volts_applied[moved]
-        swing = np.abs(volts_applied - self.ref_volts)
-        swing[moved] = 0.0
-        j = int(np.argmax(swing))
-        return j if swing[j] >= self.swing_v else None
+        self.expected_rad *= self._leak  # motion expected over about the last window_s, not since ever
+        self.expected_rad += speed * self.period_s
+        self.expected_rad[moved] = 0.0
+        j = int(np.argmax(self.expected_rad))
+        return j if self.expected_rad[j] > self.limit_rad else None
 
 
 class VmeRobot(LifecycleMachine):
@@ -202,7 +335,12 @@ class VmeRobot(LifecycleMachine):
         self.dpram = PmacDpram(self.counter, self.config.pmac, self.config.max_retries)
         self.adc = DtAdc(self.counter, self.config.adc, max_polls=self.config.adc_max_polls)
         self._step = self.model.resolver_step_rad
-        self._frozen = FrozenEncoderMonitor(self.config.pmac.axes, self.config.frozen_swing_v)
+        c = self.config
+        self._frozen = FrozenEncoderMonitor(self.model, self._step, self.period_s, motion_counts=c.frozen_motion_counts,
+                                            stall_frac_per_v=c.frozen_stall_frac_per_v,
+                                            speed_frac_per_v=c.frozen_speed_frac_per_v,
+                                            friction_frac=c.frozen_friction_frac, margin_frac=c.frozen_margin_frac,
+                                            window_s=c.frozen_window_s, contact_gated=c.frozen_contact_gated)
         self._compute = _Ring(self.config.history)
         self._io = _Ring(self.config.history)
         self._faults: list[str] = []
@@ -411,11 +549,13 @@ class VmeRobot(LifecycleMachine):
         self._prev_hb = hb
         self._prev_seq = enc.seq
         if active and self._solenoid:
-            j = self._frozen.update(enc.counts, self._cmd)
+            fm = self._frozen
+            j = fm.update(enc.counts, state.q_rad, state.base_wrench, self._cmd)
             if j is not None:
                 self._fault(FAULT_ENCODER_FROZEN, f"joint {j + 1}: count {int(enc.counts[j])} unchanged while its valve "
-                            f"command moved {abs(self._cmd[j] - self._frozen.ref_volts[j]):.2f} V "
-                            f"(limit {self.config.frozen_swing_v:g} V)")
+                            f"({self._cmd[j]:+.2f} V) drives it {fm.drive_nm[j]:+.0f} Nm past the torque it carries "
+                            f"({fm.load_nm[j]:+.0f} Nm, friction bound {fm.band[j]:.0f} Nm): "
+                            f"{np.degrees(fm.expected_rad[j]):.2f} deg of motion expected, not one count seen")
         else:
             self._frozen.armed = False
 

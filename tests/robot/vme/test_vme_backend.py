@@ -166,9 +166,73 @@ def test_frozen_encoder_under_a_ramped_valve_fails_safe(rig):
         s = _drive(robot, [0.0, 1.5 + 0.1 * k, 0, 0, 0, 0], 1)
         if s.faults:
             break
-    assert 29 <= k <= 31  # tripped when the command had moved 3 V since the count last changed
+    assert k < 20  # far past its friction with the load unchanged: it must be running
     _assert_failed_safe(srv, robot, s, "encoder_frozen")
     assert "joint 2" in robot.fault_detail
+
+
+def _bsc_rig(receptacle=False):
+    tb = TestbedConfig(seed=1) if receptacle else TestbedConfig(receptacle=None, seed=1)
+    return _emulator(testbed=tb)
+
+
+@pytest.mark.parametrize("joint", range(6))
+def test_frozen_encoder_on_any_joint_is_caught_within_half_a_second_of_commanded_motion(joint):
+    """BSC asks one joint for 5 deg/s; its counter is stuck from the first tick of the ramp."""
+    from autoinsert.robot.bsc import BaseSensorControl
+
+    with _bsc_rig() as srv:
+        robot = open_robot(srv.url + "?rt=0")
+        robot.configure()
+        robot.activate()
+        try:
+            bsc = BaseSensorControl(period_s=0.01)
+            s = robot.read()
+            bsc.reset(s)
+            q0 = s.q_rad.copy()
+            for _ in range(20):
+                robot.write(bsc.step(s, q0))
+                s = robot.read()
+            assert not s.faults
+            srv.emulator.faults.frozen_encoders.add(joint)
+            for k in range(1, 101):
+                qd = q0.copy()
+                qd[joint] += np.radians(5.0) * 0.01 * k
+                robot.write(bsc.step(s, qd))
+                s = robot.read()
+                if s.faults:
+                    break
+            assert "encoder_frozen" in s.faults and k <= 50, f"joint {joint + 1}: not caught in {k} ticks"
+            assert f"joint {joint + 1}" in robot.fault_detail
+            _assert_failed_safe(srv, robot, s, "encoder_frozen")
+        finally:
+            robot.shutdown()
+
+
+def test_no_frozen_encoder_alarm_holding_still_or_pushing_against_the_fixture():
+    """Holding, then the plate driven 10-12 cm below the rails' top (it hangs on them): joints stall with their
+    valves wound up, and the base sensor sees the load that holds them."""
+    with _bsc_rig(receptacle=True) as srv:
+        robot = open_robot(srv.url + "?rt=0")
+        robot.configure()
+        robot.activate()
+        try:
+            layer = PositionLayer(robot, "bsc")
+            layer.start()
+            home = layer.tool_pose()
+            for _ in range(200):
+                assert not layer.tick().faults
+            for dz, ticks in ((-0.10, 500), (-0.12, 300)):
+                target = home.copy()
+                target[2, 3] += dz
+                layer.command(target)
+                for _ in range(ticks):
+                    s = layer.tick()
+                    assert not s.faults, robot.fault_detail
+            assert srv.emulator.testbed.truth().contact_points, "the plate should be resting on the fixture"
+            assert np.max(np.abs(robot._cmd)) > 1.0  # some valve is wound up against the fixture
+        finally:
+            robot.shutdown()
 
 
 def test_frozen_encoder_under_the_position_layer_is_caught(rig):
