@@ -27,7 +27,7 @@ import numpy as np
 from py_trees.common import Status
 
 from .base import ArmSkill, Z
-from .context import extreme_below, extreme_point_below, face_heading, lowest_z, pivot
+from .context import extreme_below, extreme_point_below, face_heading, lowest_z, pivot, points_below
 from .slide_to_rail import BLOCKED_TICKS
 
 __all__ = ["SquareToRail", "RotateIntoPlace"]
@@ -35,11 +35,26 @@ __all__ = ["SquareToRail", "RotateIntoPlace"]
 STALL_TICKS = 50  # a free-space move that has not progressed for this long is blocked
 LIFT_FIRST_M = 0.008
 RELIEVE_M = 0.00005  # lift off a pressed contact before turning
+RELIEVE_RAIL_M = 0.002  # and, under force-only sensing, back off the rail by this (more than a resolver count)
 FAR_CONTACT_M = 0.10  # a squared edge touches the rail this far along from the corner, at least
 
 
 class SquareToRail(ArmSkill):
-    """Turn about the x-rail contact until the far part of the long edge meets the rail; take the rail's heading."""
+    """Find the x rail's heading by contact, and the rail with it.
+
+    With motion sensing (the plate tracks the command): turn about the x-rail
+    contact until the far part of the long edge meets the rail; the face then
+    lies along the rail. Under force-only sensing (the hydraulic arm, whose
+    set-points below a resolver count do not move it and whose push on a rail
+    builds up with a lag, so it cannot keep a face pressed flush while it
+    turns): touch the rail twice, turned ``square_turn_deg`` either way about
+    the middle of the face's part below the rail top, so that first the corner
+    end and then the far part of that face meets it, and take the line through
+    the two touches. Two different parts of the plate, whose believed
+    positions carry the arm's orientation error at their own lever arms, give
+    the rail's heading relative to the plate as the arm believes it: the
+    heading the plate has to be turned to.
+    """
 
     def __init__(self, name: str = "SquareToRail") -> None:
         super().__init__(name)
@@ -47,18 +62,24 @@ class SquareToRail(ArmSkill):
     def initialise(self) -> None:
         self.turned = 0.0
         self.blocked = 0
+        self.pushed = 0
         self.unexpected = 0
         self._last_step = None
         self.pivot_B: np.ndarray | None = None
+        self.phase("squaring the long edge against the x rail")
+        if not self.senses_motion:
+            self._start_touches()
+            return
         # relieve the floor first: a corner pressed to its limit would stop the smallest turn that lowers it
         up = self.plate_pose()
         up[2, 3] += RELIEVE_M
         self.command_plate(up)
         self.stage = "relieve"
-        self.phase("squaring the long edge against the x rail")
 
     def update(self) -> Status:
         assert self.receptacle is not None and self.arm is not None
+        if not self.senses_motion:
+            return self._touch_update()
         p = self.params
         P = self.plate_pose()
         if self.stage == "relieve":
@@ -119,6 +140,105 @@ class SquareToRail(ArmSkill):
                    f"turned {math.degrees(self.turned):.2f} deg")
         return Status.SUCCESS
 
+    # -- force-only sensing: touch the rail with two parts of the face -----------------------------------------
+    def _start_touches(self) -> None:
+        assert self.receptacle is not None
+        p = self.params
+        self.home = self.motion_base()  # backed off the rail by the slide that found it
+        span = extreme_point_below(self.home, self.receptacle, 1, 1.0, self.receptacle.rail_m)  # -x face's far end
+        corner = self.home[:3, :3] @ np.array([-self.receptacle.plate.width_m / 2,
+                                               -self.receptacle.plate.length_m / 2, 0.0]) + self.home[:3, 3]
+        far_y = float(span[0, 1]) if span is not None else corner[1] + 0.2
+        self.about = np.array([corner[0], (corner[1] + far_y) / 2, corner[2]])
+        self.half_span = abs(far_y - corner[1]) / 2
+        a = math.radians(p.square_turn_deg)
+        self.turns = [-a, a]
+        self.points: list[np.ndarray] = []
+        self._go_to_touch()
+
+    def _touch_pose(self) -> np.ndarray:
+        turn = self.turns[len(self.points)]
+        T = pivot(self.home, self.about, Z, turn)
+        T[0, 3] += abs(turn) * self.half_span  # the end the turn brings nearer the rail stays as far as before
+        return T
+
+    def _go_to_touch(self) -> None:
+        """Move (backed off the rail, turned for the next touch) to where the next touch starts."""
+        self.command_plate(self._touch_pose())
+        self.stage, self.pushed, self.travel = "over", 0, 0.0
+
+    def _touch_update(self) -> Status:
+        assert self.receptacle is not None and self.arm is not None
+        p = self.params
+        P = self.plate_pose()
+        if self.stage in ("over", "away", "back"):
+            if not self.arm.at_goal():
+                return Status.RUNNING
+            if self.stage == "back":
+                return Status.SUCCESS
+            if self.stage == "away":
+                if len(self.points) < len(self.turns):
+                    self._go_to_touch()
+                    return Status.RUNNING
+                return self._fitted()
+            self.stage = "touch"
+            return Status.RUNNING
+        self.pushed = self.pushed + 1 if self.pushback_n(0) > p.rail_force_n else 0
+        if self.pushed >= p.pushed_ticks:
+            touch = self._face_point(P, far=self.turns[len(self.points)] > 0)
+            if touch is None:
+                return self.fail("lost_contact", "no part of the plate is below the rail top to touch it with")
+            self.points.append(touch)
+            away = self.motion_base()
+            away[0, 3] += RELIEVE_RAIL_M
+            self.command_plate(away)
+            self.stage = "away"
+            return Status.RUNNING
+        self.travel += p.slide_speed_m_s * self.dt
+        if self.travel > RELIEVE_RAIL_M + p.square_search_m + self._extra_m():
+            return self.fail("lost_contact", f"the x rail was not met at touch {len(self.points) + 1} along it")
+        self.step(P, np.array([-p.slide_speed_m_s * self.dt, 0.0, 0.0]))
+        return Status.RUNNING
+
+    def _face_point(self, P: np.ndarray, far: bool) -> np.ndarray | None:
+        """The part of the plate's -x face (below the rail top) that a turned touch meets the rail with: its
+        corner end, or with ``far`` the far end (where the face rises past the rail top). Chosen by the turn,
+        not by the believed pose, whose heading is off by the arm's own error."""
+        assert self.receptacle is not None
+        pts = points_below(P, self.receptacle, self.receptacle.rail_m)
+        if pts.size == 0:
+            return None
+        local = (pts - P[:3, 3]) @ P[:3, :3]  # plate frame
+        on_face = pts[local[:, 0] <= -self.receptacle.plate.width_m / 2 + 1e-6]
+        if on_face.size == 0:
+            return None
+        return on_face[np.argmax(on_face[:, 1]) if far else np.argmin(on_face[:, 1])].copy()
+
+    def _extra_m(self) -> float:
+        """How much further a turned touch may have to slide than a straight one (the turn moves the face)."""
+        return 2.0 * math.radians(self.params.square_turn_deg) * self.half_span + 0.02
+
+    def _fitted(self) -> Status:
+        """The rail is the line through the touches: turn and shift the belief onto it, then go back home."""
+        assert self.receptacle is not None
+        q = np.array(self.points)
+        slope = np.polyfit(q[:, 1], q[:, 0], 1)[0]  # x along the rail as a function of y
+        psi = math.atan(-slope)  # positive: the rail's +y end towards -x
+        c = q.mean(axis=0)
+        B = self.belief @ pivot(np.eye(4), c, Z, psi)
+        shift = np.zeros(3)
+        shift[0] = c[0] + self.receptacle.opening_m[0] / 2  # the touches' centre lies on the rail face
+        B = B.copy()
+        B[:3, 3] += B[:3, :3] @ shift
+        home_base = self.belief @ self.home  # the home pose, kept where it is in the base frame
+        self.set_belief(B)
+        self.home = np.linalg.inv(B) @ home_base
+        self.command_plate(self.home)
+        self.stage = "back"
+        self.phase(f"x rail located by touches {np.linalg.norm(q[1] - q[0]) * 1e3:.0f} mm apart: heading "
+                   f"{math.degrees(psi):+.3f} deg from belief")
+        return Status.RUNNING
+
 
 class RotateIntoPlace(ArmSkill):
     """Lift just clear of the rails, turn level and square over the seat, lower in, settle into the rails' corner.
@@ -136,8 +256,8 @@ class RotateIntoPlace(ArmSkill):
         assert self.receptacle is not None
         self.attempt = 0
         self.offset = np.zeros(2)
-        P = self.plate_pose()
-        up = P.copy()
+        self.pushed = 0
+        up = self.motion_base()
         up[2, 3] += LIFT_FIRST_M  # straight up first: the faces leaning over the rails' edges come away from them
         self._move(up, "level")
         self.phase("lifting off the rails' edges")
@@ -182,10 +302,12 @@ class RotateIntoPlace(ArmSkill):
         axis = 0 if self.stage == "settle_x" else 1
         f = self.followed(P, axis=axis)
         self.blocked = self.blocked + 1 if f is False else 0
-        if self.blocked >= BLOCKED_TICKS:
+        pushing = not self.senses_motion and self.pushback_n(axis) > p.rail_force_n
+        self.pushed = self.pushed + 1 if pushing else 0
+        if self.blocked >= BLOCKED_TICKS or self.pushed >= p.pushed_ticks:
             self.hold()
             if axis == 0:
-                self.stage, self.blocked, self.start = "settle_y", 0, P.copy()
+                self.stage, self.blocked, self.pushed, self.start = "settle_y", 0, 0, P.copy()
                 return Status.RUNNING
             self.phase("in place: on the floor, in the rails' corner")
             return Status.SUCCESS
@@ -211,8 +333,8 @@ class RotateIntoPlace(ArmSkill):
         assert self.receptacle is not None
         self.hold()
         z = lowest_z(P, self.receptacle)
-        if z < 0.001:
-            self.stage, self.blocked, self.start = "settle_x", 0, P.copy()
+        if z < self.params.floor_tol_m:
+            self.stage, self.blocked, self.pushed, self.start = "settle_x", 0, 0, P.copy()
             self._last_step = None
             self.phase("on the floor: settling into the rails' corner")
             return Status.RUNNING

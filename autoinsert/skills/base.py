@@ -6,12 +6,20 @@ contact condition holds. ``terminate()`` stops motion whenever a skill is
 interrupted or fails (a guard, a timeout, a failure), so the strong arm never
 keeps pushing on its own.
 
-Contact-seeking motion is commanded one small step per tick *from where the
-plate is* (the arm's believed tool pose), never accumulated on a set-point
-that could run away from a blocked plate. That gives the skills two honest
-contact signals: the wrench the wrist sensor reads, and whether the plate
-followed the last step (:meth:`ArmSkill.followed`): a plate stopped by a
-surface does not move the way it was told to.
+Contact-seeking motion is commanded one small step per tick. How contact is
+known depends on ``params.contact_sensing``:
+
+- ``"motion+force"`` (the kinematic simulator, whose plate tracks the command
+  exactly): each step starts *from where the plate is* (the arm's believed
+  tool pose), never accumulated on a set-point that could run away from a
+  blocked plate, and a plate that did not follow the last step
+  (:meth:`ArmSkill.followed`) was stopped by a surface; the wrench counts too.
+- ``"force"`` (the hydraulic arm, simulated or real): its pose is read
+  through 12-bit resolvers (about 1-2 mm at the plate) and lags the command,
+  so "did it follow" means nothing at the scale of one step. Each step
+  starts from the last *commanded* pose (:meth:`ArmSkill.motion_base`), a
+  blocked plate shows as a growing push on the wrist sensor, and only the
+  averaged wrench says "contact".
 """
 
 from __future__ import annotations
@@ -119,15 +127,31 @@ class ArmSkill(py_trees.behaviour.Behaviour):
         F, M = R @ w[:3], R @ w[3:]
         return M + np.cross(origin_B - point_B, F)
 
+    @property
+    def senses_motion(self) -> bool:
+        """Does this backend's measured pose track the command closely enough for :meth:`followed`?"""
+        return self.params.contact_sensing == "motion+force"
+
+    def motion_base(self) -> np.ndarray:
+        """The pose the next relative move starts from (believed frame): where the plate is measured to be
+        when the measured pose tracks the command, else the last commanded pose."""
+        P = self.plate_pose()
+        if self.senses_motion:
+            return P
+        T = getattr(self.bb, KEYS.COMMAND)
+        if T is None:
+            return P
+        return self._belief_inv() @ T @ self._plate_in_tool
+
     def followed(self, P: np.ndarray, axis: int | None = None, min_fraction: float = 0.3) -> bool | None:
         """Did the plate (now at ``P``) follow the last :meth:`step`?
 
         With ``axis`` (0-2), along that axis of the believed frame; with None,
         the last turn about the vertical. None when no such motion was
-        commanded last tick. A plate that moved less than ``min_fraction`` of
-        the step was stopped by something.
+        commanded last tick, and always None under force-only sensing. A plate
+        that moved less than ``min_fraction`` of the step was stopped by something.
         """
-        if self._last_step is None or self._prev_P is None:
+        if self._last_step is None or self._prev_P is None or not self.senses_motion:
             return None
         d, turn = self._last_step
         if axis is None:
@@ -141,13 +165,24 @@ class ArmSkill(py_trees.behaviour.Behaviour):
 
     def press(self, axes: tuple[int, ...]) -> np.ndarray:
         """A creep (believed frame) towards ``-axis`` for each of ``axes`` whose surface is not felt pushing back:
-        contact is kept, never forced deeper than it already is."""
+        contact is kept, never forced deeper than it already is. Under force-only sensing, where the steps
+        accumulate on the set-point, a surface pushing back harder than three times the touch force is
+        backed away from: a push kept between the two."""
         F = self.force_B()
         d = np.zeros(3)
         for k in axes:
             if F[k] < 0.5 * self.params.touch_force_n:
                 d[k] = -self.params.creep_m
+            elif not self.senses_motion and F[k] > 3.0 * self.params.touch_force_n:
+                d[k] = self.params.creep_m
         return d
+
+    def pushback_n(self, axis: int, sign: float = 1.0) -> float:
+        """The force [N] a surface ahead pushes back with, along ``sign * axis`` (believed frame), beyond what
+        sliding friction on the floor explains (the floor's push times the friction coefficient)."""
+        F = self.force_B()
+        return float(sign * F[axis] - self.params.friction_guess * max(float(F[2]), 0.0)) if axis != 2 \
+            else float(sign * F[2])
 
     # -- motion -----------------------------------------------------------------------------
     def command_plate(self, P_B: np.ndarray) -> None:
@@ -171,15 +206,17 @@ class ArmSkill(py_trees.behaviour.Behaviour):
 
     def step(self, P: np.ndarray, translation: np.ndarray, turn_rad: float = 0.0,
              about: np.ndarray | None = None) -> None:
-        """Command one tick's motion from the plate's pose ``P``: a turn about the vertical through ``about``, then
-        ``translation`` (believed frame). :meth:`followed` checks it next tick."""
-        cmd = P.copy()
+        """Command one tick's motion: a turn about the vertical through ``about``, then ``translation`` (believed
+        frame), from the plate's pose ``P`` (or, under force-only sensing, from the last command).
+        :meth:`followed` checks it next tick."""
+        start = P if self.senses_motion else self.motion_base()
+        cmd = start.copy()
         if turn_rad:
             c, s = math.cos(turn_rad), math.sin(turn_rad)
             Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-            p = about if about is not None else P[:3, 3]
-            cmd[:3, :3] = Rz @ P[:3, :3]
-            cmd[:3, 3] = p + Rz @ (P[:3, 3] - p)
+            p = about if about is not None else start[:3, 3]
+            cmd[:3, :3] = Rz @ start[:3, :3]
+            cmd[:3, 3] = p + Rz @ (start[:3, 3] - p)
         cmd[:3, 3] += translation
         self.command_plate(cmd)
         self._last_step = (np.asarray(translation, dtype=float).copy(), float(turn_rad))

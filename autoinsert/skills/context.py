@@ -19,7 +19,7 @@ from ..robot.model import ModelError
 
 __all__ = [
     "InsertionParams",
-    "KINEMATIC_SPEEDS",
+    "KINEMATIC_DEFAULTS",
     "backend_params",
     "KEYS",
     "NAMESPACE",
@@ -38,6 +38,7 @@ __all__ = [
 ]
 
 NAMESPACE = "/insertion"
+CONTACT_SENSING = ("force", "motion+force")
 
 
 class KEYS:
@@ -62,7 +63,7 @@ class InsertionParams:
     """Tunable parameters of the insertion trees (lengths m, angles deg, forces N, speeds m/s, times s).
 
     The speeds are those of contact-seeking motion; free-space moves go at the
-    arm's slew limits. :data:`KINEMATIC_SPEEDS` are the faster defaults the
+    arm's slew limits. :data:`KINEMATIC_DEFAULTS` are the faster defaults the
     kinematic backend runs with (see :func:`backend_params`).
     """
 
@@ -72,31 +73,43 @@ class InsertionParams:
     corner_inset_m: float = 0.040  # where the low corner first lands, inside the believed x rail
     corner_inset_y_m: float = 0.045  # ... and inside the believed y rail
     approach_height_m: float = 0.045  # corner height above the believed floor before descending
-    floor_probe_m: float = 0.020  # the floor is touched again this far along x and along y (its tilt)
+    floor_probe_m: float = 0.120  # the floor is touched again this far along x and along y (its tilt)
     free_speed_m_s: float = 0.020  # moving towards a contact that cannot be nearer than the search margin
-    # how far a surface may be from where the initial belief puts it, at the corner (misalignment bounds:
-    # x 10 mm + 2 deg yaw x 0.51 m, y 10 mm + 2 deg x 0.19 m, z 5 mm + 1 deg x 0.51 m + 1 deg x 0.19 m)
-    search_margin_x_m: float = 0.030
-    search_margin_y_m: float = 0.020
-    search_margin_z_m: float = 0.020
-    approach_speed_m_s: float = 0.010
-    slide_speed_m_s: float = 0.010
-    rotate_speed_deg_s: float = 1.0
+    # how far a surface may be from where the initial belief puts it, at the corner: the misalignment bounds
+    # (x 10 mm + 2 deg yaw x 0.51 m, y 10 mm + 2 deg x 0.19 m, z 5 mm + 1 deg x 0.51 m + 1 deg x 0.19 m) plus,
+    # on the real (or testbed) arm, its own error at the plate that GEC leaves: GEC corrects the tool
+    # position, not its orientation, and a few degrees of wrist error over the grip's lever is 10-15 mm
+    search_margin_x_m: float = 0.045
+    search_margin_y_m: float = 0.040
+    search_margin_z_m: float = 0.030
+    approach_speed_m_s: float = 0.003
+    slide_speed_m_s: float = 0.002
+    rotate_speed_deg_s: float = 0.2
     touch_speed_m_s: float = 0.0005  # the slow end of a touch that measures a floor height
-    probe_speed_m_s: float = 0.005  # verification probes
-    creep_m: float = 0.00002  # per tick, into a surface that is to stay touched (the plate follows it)
+    probe_speed_m_s: float = 0.001  # verification probes
+    creep_m: float = 0.000005  # per tick, into a surface that is to stay touched (the plate follows it)
     touch_force_n: float = 15.0
     rail_force_n: float = 25.0  # above the floor's sliding friction (0.2 x 50 N) and the noise
     force_limit_n: float = 400.0
     max_descent_m: float = 0.060
     max_slide_m: float = 0.110
-    max_square_deg: float = 6.0  # squaring turns at most this far before it gives up (yaw bias + misalignment)
+    max_square_deg: float = 10.0  # squaring turns at most this far before it gives up (yaw bias + misalignment)
     lift_clearance_m: float = 0.005  # the lowest point clears the rail tops by this before levelling
     max_attempts: int = 3
     average_window: int = 10  # wrench readings averaged for decisions
-    phase_timeout_s: float = 60.0
-    total_timeout_s: float = 240.0
+    phase_timeout_s: float = 150.0
+    total_timeout_s: float = 480.0
     probe_m: float = 0.002  # verification probe beyond the clearance
+    # how a skill knows it met something: "force" (the averaged wrench alone, motion integrated on the
+    # commanded set-point: what a hydraulic arm with 12-bit resolvers allows) or "motion+force" (also
+    # "the plate stopped following its last step", exact only where the measured pose tracks the command)
+    contact_sensing: str = "force"
+    friction_guess: float = 0.2  # aluminium on aluminium: a slide's drag on the floor is not a rail
+    square_turn_deg: float = 4.0  # force-only sensing: the x rail is touched turned this far either way ...
+    square_search_m: float = 0.010  # ... each within this of where the slide put the rail
+    slide_hover_m: float = 0.003  # force-only sensing: slides keep the lowest point this far above the floor
+    floor_tol_m: float = 0.001  # a plate measured this close to the found floor is down on it
+    pushed_ticks: int = 5  # ticks a rail must push back above rail_force_n before it counts as met
 
     def __post_init__(self) -> None:
         limits = {
@@ -106,7 +119,7 @@ class InsertionParams:
             "corner_inset_m": (0.0, 0.1),
             "corner_inset_y_m": (0.0, 0.15),
             "approach_height_m": (0.0, 0.1),
-            "floor_probe_m": (0.005, 0.1),
+            "floor_probe_m": (0.005, 0.3),
             "free_speed_m_s": (1e-4, 0.1),
             "search_margin_x_m": (0.0, 0.2),
             "search_margin_y_m": (0.0, 0.2),
@@ -129,13 +142,24 @@ class InsertionParams:
             "phase_timeout_s": (1.0, 3600.0),
             "total_timeout_s": (1.0, 36000.0),
             "probe_m": (0.0, 0.02),
+            "friction_guess": (0.0, 1.0),
+            "pushed_ticks": (1, 200),
+            "floor_tol_m": (0.0001, 0.01),
+            "slide_hover_m": (0.0, 0.02),
+            "square_turn_deg": (0.5, 15.0),
+            "square_search_m": (0.001, 0.05),
         }
+        if self.contact_sensing not in CONTACT_SENSING:
+            raise ModelError(f"InsertionParams.contact_sensing: expected one of {', '.join(CONTACT_SENSING)}, "
+                             f"got {self.contact_sensing!r}")
         for f in fields(self):
+            if f.name == "contact_sensing":
+                continue
             v = getattr(self, f.name)
             lo, hi = limits[f.name]
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
                 raise ModelError(f"InsertionParams.{f.name}: expected a number in [{lo:g}, {hi:g}], got {v!r}")
-        for name in ("max_attempts", "average_window"):
+        for name in ("max_attempts", "average_window", "pushed_ticks"):
             if not isinstance(getattr(self, name), int):
                 raise ModelError(f"InsertionParams.{name}: expected an integer, got {getattr(self, name)!r}")
         if self.force_limit_n <= max(self.touch_force_n, self.rail_force_n):
@@ -157,23 +181,35 @@ class InsertionParams:
         return replace(start, **raw)
 
 
-#: The kinematic backend's defaults: contact-seeking speeds raised to half the arm's slew limits (50 mm/s,
-#: 0.1 rad/s), moves that cannot meet anything at the slew limit. The kinematic simulator has no impact dynamics (a blocked step is cut at first contact, the
-#: force has a constant magnitude), so the faster speeds change no contact outcome it can model; on the
-#: dynamic (pybullet) testbed and on hardware the conservative :class:`InsertionParams` defaults apply.
-KINEMATIC_SPEEDS: dict[str, float] = {
+#: The kinematic backend's defaults. Contact-seeking speeds are raised to half the arm's slew limits (50 mm/s,
+#: 0.1 rad/s), moves that cannot meet anything at the slew limit: the kinematic simulator has no impact
+#: dynamics (a blocked step is cut at first contact, the force has a constant magnitude), so the faster speeds
+#: change no contact outcome it can model. Its plate tracks the command exactly, so "it stopped following"
+#: is a contact signal, and the search margins need to cover only the drawn misalignment. On the dynamic
+#: (pybullet) testbed and on hardware the conservative :class:`InsertionParams` defaults apply.
+KINEMATIC_DEFAULTS: dict[str, object] = {
+    "contact_sensing": "motion+force",
     "free_speed_m_s": 0.050,
     "approach_speed_m_s": 0.025,
     "slide_speed_m_s": 0.025,
     "rotate_speed_deg_s": 3.0,
     "probe_speed_m_s": 0.010,
+    "creep_m": 0.00002,
+    "search_margin_x_m": 0.030,
+    "search_margin_y_m": 0.020,
+    "search_margin_z_m": 0.020,
+    "floor_probe_m": 0.020,
+    "max_square_deg": 6.0,
+    "pushed_ticks": 3,
+    "phase_timeout_s": 60.0,
+    "total_timeout_s": 240.0,
 }
 
 
 def backend_params(sim: str | None, raw: object = None) -> InsertionParams:
     """The tree parameters for backend ``sim`` ("kinematic", "pybullet", or None for the plain defaults),
     with the config mapping ``raw`` (if any) applied over that backend's defaults."""
-    base = InsertionParams(**KINEMATIC_SPEEDS) if sim == "kinematic" else InsertionParams()
+    base = InsertionParams(**KINEMATIC_DEFAULTS) if sim == "kinematic" else InsertionParams()  # type: ignore[arg-type]
     return InsertionParams.from_mapping(raw, base)
 
 

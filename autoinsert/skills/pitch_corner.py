@@ -14,6 +14,14 @@ three corner heights give the floor's height and tilt, which the later phases
 need (the heading of a tilted face against a rail depends on it). The belief
 is re-based on that floor.
 
+Under force-only sensing (the hydraulic arm) the three touches are made with
+three *different* corners, (+x, -y), (-x, +y) and last the (-x, -y) one the
+later phases start from, each tilted to be lowest: the arm's own orientation
+error at the plate (a few degrees that GEC, a position correction, leaves)
+then shows in the three believed corner heights, and the floor they give is
+the floor relative to the plate as the arm believes it, which is what
+levelling the plate needs.
+
 Recovery (memory across attempts): no touch within the maximum descent, or a
 touch far outside the believed floor's range (a rail top), or an implausible
 tilt, backs off to the approach height, moves the corner further in and tries
@@ -35,14 +43,16 @@ __all__ = ["PitchCornerContact", "tilted_plate_pose"]
 TOUCH_WINDOW_M = 0.022  # the floor at the corner is within this of the belief (z, roll and pitch misalignment)
 MAX_FLOOR_TILT_RAD = math.radians(3.0)
 LIFT_M = 0.001  # between floor touches
+LIFT_FORCE_M = 0.005  # ... under force-only sensing, where the set-point has run on into the floor by the lag
 
 
 def tilted_plate_pose(corner_B: np.ndarray, roll_rad: float, pitch_rad: float, corner_P: np.ndarray,
                       yaw_rad: float = 0.0) -> np.ndarray:
-    """Plate pose (believed frame) tilted so that its (-x, -y) corner is lowest and sits at ``corner_B``.
+    """Plate pose (believed frame) tilted so that its corner ``corner_P`` is lowest and sits at ``corner_B``.
 
-    Roll raises the +y end, pitch raises the +x side, yaw (about the vertical
-    through the corner, applied last) turns the plate.
+    Roll raises the +y end, pitch raises the +x side (the (-x, -y) corner is
+    lowest with both positive), yaw (about the vertical through the corner,
+    applied last) turns the plate.
     """
     R = rotation_about(np.array([0.0, 0, 1]), yaw_rad) @ rotation_about(np.array([1.0, 0, 0]), roll_rad) @ \
         rotation_about(np.array([0, 1.0, 0]), -pitch_rad)
@@ -65,13 +75,30 @@ class PitchCornerContact(ArmSkill):
         self._start_attempt()
 
     # -- plan ------------------------------------------------------------------------------
+    def _corners(self) -> list[tuple[float, float]]:
+        """The (x, y) signs of the corner each touch lands, in order (the last is the one the later phases use)."""
+        return [(-1.0, -1.0)] * 3 if self.senses_motion else [(1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)]
+
+    def _approach_pose(self, signs: tuple[float, float], z_offset_m: float = 0.0) -> np.ndarray:
+        """The tilted pose with corner ``signs`` lowest, ``approach_height_m`` (plus ``z_offset_m``) above the
+        believed floor, inset from the believed rails on its sides; it also becomes :attr:`corner_P`."""
+        assert self.receptacle is not None
+        p = self.params
+        sx, sy = signs
+        plate = self.receptacle.plate
+        self.corner_P = np.array([sx * plate.width_m / 2, sy * plate.length_m / 2, 0.0])
+        more = 0.010 * self.attempt
+        target = self.corner_P + np.array([-sx * (p.corner_inset_m + more), -sy * (p.corner_inset_y_m + more),
+                                           p.approach_height_m + z_offset_m])
+        yaw = -math.radians(p.yaw_bias_deg) if signs == (-1.0, -1.0) else 0.0
+        return tilted_plate_pose(target, -sy * math.radians(p.roll_deg), -sx * math.radians(p.pitch_deg),
+                                 self.corner_P, yaw)
+
     def _start_attempt(self) -> None:
         p = self.params
-        more = 0.010 * self.attempt
-        target = self.corner_P + np.array([p.corner_inset_m + more, p.corner_inset_y_m + more, p.approach_height_m])
-        self.approach = tilted_plate_pose(target, math.radians(p.roll_deg), math.radians(p.pitch_deg), self.corner_P,
-                                          -math.radians(p.yaw_bias_deg))
+        self.approach = self._approach_pose(self._corners()[0])
         self.touches: list[np.ndarray] = []
+        self.touched_corners: list[np.ndarray] = []  # which corner of the plate (plate frame) made each touch
         self.descended = 0.0
         self.max_descent = p.approach_height_m + p.max_descent_m
         self._go([self.approach], "descend")
@@ -115,7 +142,7 @@ class PitchCornerContact(ArmSkill):
         p = self.params
         if fine:
             speed = p.touch_speed_m_s
-        elif not self.touches and self._corner(P)[2] > p.search_margin_z_m:
+        elif self._corner(P)[2] > (self.touches[0][2] if self.touches else 0.0) + p.search_margin_z_m:
             speed = p.free_speed_m_s  # the floor cannot be this high: no contact to seek yet
         else:
             speed = p.approach_speed_m_s
@@ -129,9 +156,11 @@ class PitchCornerContact(ArmSkill):
     def _retouch(self, P: np.ndarray) -> Status:
         """First contact, found fast: go on pressing slowly until the plate stops, for a repeatable height."""
         corner = self._corner(P)
-        if not self.touches and abs(corner[2]) > TOUCH_WINDOW_M:
+        if (not self.touches or not self.senses_motion) and abs(corner[2]) > TOUCH_WINDOW_M:
             self.hold()
             return self._retry(f"touched {corner[2] * 1e3:+.1f} mm from the believed floor (a rail top?)", "hung")
+        if not self.senses_motion:
+            return self._touched(P)  # force-only sensing: the touch is where the push was felt
         self.stage = "fine"
         self.descended = 0.0
         self._last_step = None
@@ -141,17 +170,26 @@ class PitchCornerContact(ArmSkill):
         self.hold()
         corner = self._corner(P)
         self.touches.append(corner)
+        self.touched_corners.append(self.corner_P.copy())
         d = self.params.floor_probe_m
+        if len(self.touches) < 3 and not self.senses_motion:
+            up = self.motion_base()
+            up[2, 3] += self.params.approach_height_m
+            nxt = self._approach_pose(self._corners()[len(self.touches)], self.touches[0][2])
+            self.max_descent = self.params.approach_height_m + TOUCH_WINDOW_M
+            self._go([up, nxt], "descend")
+            return Status.RUNNING
         if len(self.touches) < 3:
             nxt = self.touches[0] + (np.array([d, 0.0, 0.0]) if len(self.touches) == 1 else np.array([0.0, d, 0.0]))
-            up = P.copy()
-            up[2, 3] += LIFT_M
+            up = self.motion_base()
+            lift = LIFT_M if self.senses_motion else LIFT_FORCE_M
+            up[2, 3] += lift
             over = up.copy()
             over[:2, 3] += nxt[:2] - corner[:2]
-            self.max_descent = LIFT_M + 0.010  # the floor's tilt cannot put the next touch further down
+            self.max_descent = lift + 0.010  # the floor's tilt cannot put the next touch further down
             self._go([up, over], "descend")
             return Status.RUNNING
-        T = floor_frame(np.array(self.touches))
+        T = floor_frame(self._floor_points())
         tilt = math.acos(min(1.0, T[2, 2]))
         if tilt > MAX_FLOOR_TILT_RAD:
             return self._retry(f"the floor seems tilted {math.degrees(tilt):.1f} deg: not the floor", "hung")
@@ -159,12 +197,32 @@ class PitchCornerContact(ArmSkill):
         self.phase(f"floor found: {self.touches[0][2] * 1e3:+.1f} mm from belief, tilted {math.degrees(tilt):.2f} deg")
         return Status.SUCCESS
 
+    def _floor_points(self) -> np.ndarray:
+        """The three floor points the plane is fitted through.
+
+        With one corner at three places these are the touches. With three
+        corners the believed heights are placed at the corners' own plate
+        coordinates (about their common offset), not at their believed
+        positions: each height then reads the floor *plus* the arm's
+        orientation error at that corner's lever, and a plane over the plate's
+        own coordinates is the tilt at which the plate, as the arm believes
+        it, stands level (to first order, exactly when the three touches were
+        made with the plate at the same place; the insets differ by a few
+        centimetres, which with a 1 degree floor costs a fraction of a millimetre).
+        """
+        q = np.array(self.touches)
+        if self.senses_motion:
+            return q
+        c = np.array(self.touched_corners)
+        offset = np.mean(q[:, :2] - c[:, :2], axis=0)
+        return np.column_stack([c[:, :2] + offset, q[:, 2]])
+
     def _retry(self, why: str, mode: str) -> Status:
         self.attempt += 1
         if self.attempt >= self.params.max_attempts:
             return self.fail(mode, why)
         self.phase(f"backing off: {why}")
-        P = self.plate_pose()
+        P = self.motion_base()
         up = P.copy()
         up[2, 3] = max(up[2, 3], P[2, 3] + 0.015)
         self.command_plate(up)

@@ -6,12 +6,12 @@ import numpy as np
 from py_trees.common import Status
 
 from .base import ArmSkill
-from .context import extreme_below
+from .context import extreme_below, lowest_z
 
 __all__ = ["SlideToRail", "BLOCKED_TICKS"]
 
 BLOCKED_TICKS = 2  # ticks the plate must fail to follow before a rail counts as found
-PUSHED_TICKS = 3  # ... or ticks the rail must push back above rail_force_n
+BACK_OFF_M = 0.002  # force-only sensing: back off a found rail by this (more than a resolver count at the plate)
 
 
 class SlideToRail(ArmSkill):
@@ -19,8 +19,13 @@ class SlideToRail(ArmSkill):
 
     Where the floor (and, with ``keep_axes``, a rail already found: a corner
     sliding along the x rail) is not felt pushing back, the plate creeps into
-    it, so it follows them. The rail is found when the plate stops following the
-    slide (or the rail pushes back harder than ``rail_force_n``). On success the
+    it, so it follows them. Under force-only sensing (the hydraulic arm) the
+    corner instead slides ``slide_hover_m`` above the floor the corner touches
+    found, clear of it and of the rails already found: a stiff, lagging,
+    resolver-quantized arm pressing a surface while it slides sticks and slips
+    in bursts of a hundred newtons that look like a rail. The rail is found when the plate stops following the
+    slide (or the rail pushes back harder than ``rail_force_n``, beyond the floor's friction, for
+``pushed_ticks``). On success the
     believed receptacle is shifted so that the rail face is where the tilted
     plate's outermost part below the rail top now is. No rail within
     ``max_slide_m``: back to where the slide began and try again with a longer
@@ -45,7 +50,18 @@ class SlideToRail(ArmSkill):
         self.pushed = 0
         self.returning = False
         self._last_step = None
+        if not self.senses_motion:
+            self._hover()
         self.phase(f"sliding towards the -{'xy'[self.axis]} rail")
+
+    def _hover(self) -> None:
+        """Raise (or lower) the commanded plate so that its lowest point is ``slide_hover_m`` above the floor."""
+        assert self.receptacle is not None
+        cmd = self.motion_base()
+        cmd[2, 3] += self.params.slide_hover_m - lowest_z(cmd, self.receptacle)
+        self.command_plate(cmd)
+        self.start = cmd.copy()
+        self.returning = True  # wait for the set-point to get there
 
     def update(self) -> Status:
         p = self.params
@@ -57,12 +73,12 @@ class SlideToRail(ArmSkill):
             return Status.RUNNING
         f = self.followed(P, axis=self.axis)
         self.blocked = self.blocked + 1 if f is False else 0
-        self.pushed = self.pushed + 1 if self.force_B()[self.axis] > p.rail_force_n else 0
-        if self.blocked >= BLOCKED_TICKS or self.pushed >= PUSHED_TICKS:
+        self.pushed = self.pushed + 1 if self.pushback_n(self.axis) > p.rail_force_n else 0
+        if self.blocked >= BLOCKED_TICKS or self.pushed >= p.pushed_ticks:
             return self._found(P)
         if abs(P[self.axis, 3] - self.start[self.axis, 3]) > p.max_slide_m * (1.0 + 0.5 * self.attempt):
             return self._retry()
-        d = self.press((2, *self.keep_axes))
+        d = self.press((2, *self.keep_axes)) if self.senses_motion else np.zeros(3)
         far = self.attempt == 0 and abs(P[self.axis, 3] - self.start[self.axis, 3]) < self.free_m
         d[self.axis] = -(p.free_speed_m_s if far else p.slide_speed_m_s) * self.dt
         self.step(P, d)
@@ -78,6 +94,10 @@ class SlideToRail(ArmSkill):
         B = self.belief.copy()
         B[:3, 3] += B[:3, :3] @ shift
         self.set_belief(B)
+        if not self.senses_motion:  # the set-point ran on into the rail: take the push back
+            away = self.motion_base()
+            away[self.axis, 3] += BACK_OFF_M
+            self.command_plate(away)
         self.phase(f"rail found ({shift[self.axis] * 1e3:+.1f} mm from belief)")
         return Status.SUCCESS
 

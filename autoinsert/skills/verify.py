@@ -16,7 +16,7 @@ from .slide_to_rail import BLOCKED_TICKS
 
 __all__ = ["VerifySeated"]
 
-HEIGHT_TOL_M = 0.0015
+HEIGHT_MARGIN_M = 0.0005  # beyond the tolerance the landing used (params.floor_tol_m)
 
 
 class VerifySeated(ArmSkill):
@@ -28,6 +28,7 @@ class VerifySeated(ArmSkill):
         self.probes = [0, 1]  # +x then +y
         self.stage = "height"
         self.blocked = 0
+        self.pushed = 0
         self._last_step = None
         self.phase("checking the height")
 
@@ -38,7 +39,7 @@ class VerifySeated(ArmSkill):
         if self.stage == "height":
             corners = self.receptacle.plate.lower_face_corners() @ P[:3, :3].T + P[:3, 3]
             z = float(np.max(np.abs(corners[:, 2])))
-            if z > HEIGHT_TOL_M:
+            if z > p.floor_tol_m + HEIGHT_MARGIN_M:
                 return self.fail("hung", f"a corner rests {z * 1e3:.1f} mm from the floor the plate found")
             self.stage = "probe"
             self.phase(f"probing towards +{'xy'[self.probes[0]]}")
@@ -49,7 +50,8 @@ class VerifySeated(ArmSkill):
             self.blocked = self.blocked + 1 if f is False else 0
             moved = P[axis, 3] - self.home[axis, 3]
             limit = self.receptacle.clearance_m + p.probe_m
-            if self.blocked >= BLOCKED_TICKS or -self.force_B()[axis] > p.rail_force_n:
+            self.pushed = self.pushed + 1 if self.pushback_n(axis, -1.0) > p.rail_force_n else 0
+            if self.blocked >= BLOCKED_TICKS or self.pushed >= p.pushed_ticks:
                 if moved > limit:
                     return self.fail("hung", "the rail is further than the clearance: the plate is not inside")
                 self.probes.pop(0)
@@ -69,7 +71,7 @@ class VerifySeated(ArmSkill):
                 self.phase("verified: down on the floor, inside both rails")
                 return Status.SUCCESS
             self.stage = "probe"
-            self.blocked = 0
+            self.blocked = self.pushed = 0
             self._last_step = None
             self.phase(f"probing towards +{'xy'[self.probes[0]]}")
         return Status.RUNNING

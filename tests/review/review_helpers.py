@@ -7,7 +7,7 @@ from pathlib import Path
 from autoinsert.fixture import ReceptacleGeometry, seat_check
 from autoinsert.review.trace import TraceRecorder
 from autoinsert.runner import run_insertion
-from autoinsert.skills import InsertionParams
+from autoinsert.skills.context import backend_params
 
 SHORT_RUN_S = 6.0  # about 600 ticks: the approach and the first floor contact
 
@@ -22,7 +22,7 @@ def record_run(path: Path, *, seconds: float = SHORT_RUN_S, seed: int = 3, truth
     with TraceRecorder(path, tree="exploratory", truth=ksim.plate_pose_in_receptacle if truth else None,
                        meta=meta) as recorder:
         out = run_insertion("exploratory", ksim, rec, lambda: seat_check(ksim.plate_pose_in_receptacle(), rec),
-                            InsertionParams(), max_time_s=seconds, observers=(recorder,))
+                            backend_params("kinematic"), max_time_s=seconds, observers=(recorder,))
         recorder.outcome = out
     return recorder
 

@@ -69,7 +69,7 @@ def test_shape_and_nodes_model(name: str) -> None:
 
 
 def test_exploratory_guards_retry_timeout() -> None:
-    params = InsertionParams(force_limit_n=450.0, phase_timeout_s=30.0)
+    params = InsertionParams(force_limit_n=450.0, phase_timeout_s=30.0, total_timeout_s=240.0)
     root = _parse(to_btcpp_xml(build_tree("exploratory", params), params, tree_id="exploratory"))
     tree = root.find("BehaviorTree")
     top = tree[0]

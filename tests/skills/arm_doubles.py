@@ -21,11 +21,16 @@ from py_trees.common import Status
 from autoinsert.fixture import ReceptacleGeometry
 from autoinsert.robot.arm import ArmSample
 from autoinsert.skills import InsertionParams
-from autoinsert.skills.context import KEYS, NAMESPACE, plate_pose_in, points_below, tool_target
+from autoinsert.skills.context import KEYS, NAMESPACE, backend_params, plate_pose_in, points_below, tool_target
 from autoinsert.trees.sensing import Sensing
 
 Pose = np.ndarray
 STD = np.array([4.5, 3.7, 5.9, 0.26, 0.33, 0.16])  # what the wrist says its noise is (not added here)
+
+
+def tracking_params(**overrides: object) -> InsertionParams:
+    """The parameters for an arm that goes exactly where it is told (the kinematic backend's), with ``overrides``."""
+    return InsertionParams.from_mapping(overrides or None, backend_params("kinematic"))
 
 
 class ScriptedArm:
@@ -68,6 +73,49 @@ class ScriptedArm:
     def _sample(self) -> ArmSample:
         return ArmSample(self.ticks * self.period_s, self.ticks, self.pose.copy(), np.asarray(self.wrench(self.pose), float),
                          STD.copy())
+
+
+class StiffArm(ScriptedArm):
+    """The arm as force-only sensing meets it: it goes where it is told unless a surface stops it, and there it
+    stays while its set-point runs on (a blocked hydraulic arm winds up); the wrist reads the push of a stiff
+    spring, ``stiffness_n_per_m`` times how far the set-point is into the surfaces, along their normals.
+
+    ``orientation_error`` (3x3, tool axes) is the arm's own: the true tool is the reported one turned by it, so
+    the believed plate is off by it at the grip's lever, as on the testbed, where GEC corrects only positions.
+    """
+
+    def __init__(self, start: Pose, push: Callable[[Pose], Pose], world: "PlateWorld",
+                 stiffness_n_per_m: float = 1.0e5, orientation_error: np.ndarray | None = None) -> None:
+        self.E = np.eye(4)
+        if orientation_error is not None:
+            self.E[:3, :3] = orientation_error
+        self.push = push
+        self.world = world
+        self.k = stiffness_n_per_m
+        super().__init__(start)
+        self.true_pose = self.push(self.goal @ self.E)
+        self.pose = self.true_pose @ np.linalg.inv(self.E)
+
+    def at_goal(self) -> bool:
+        return bool(np.allclose(self.set_point(), self.goal, atol=1e-12))
+
+    def set_point(self) -> Pose:
+        return self.goal
+
+    def tick(self) -> ArmSample:
+        self.true_pose = self.push(self.goal @ self.E)
+        self.pose = self.true_pose @ np.linalg.inv(self.E)
+        self.ticks += 1
+        return self._sample()
+
+    def hold(self) -> None:
+        self.holds += 1  # the set-point stays where it is: the push stays
+
+    def _sample(self) -> ArmSample:
+        into_B = self.world.B[:3, :3].T @ (self.true_pose[:3, 3] - (self.goal @ self.E)[:3, 3])
+        force_B = self.k * into_B  # the surfaces push the set-point back out
+        return ArmSample(self.ticks * self.period_s, self.ticks, self.pose.copy(),
+                         self.world.wrench_B(self.true_pose, force_B), STD.copy())  # the sensor is on the true tool
 
 
 class PlateWorld:
@@ -143,6 +191,7 @@ class PlateWorld:
         def wrench(tool: Pose) -> np.ndarray:
             return self.wrench_B(tool, push(tool)[1])
 
+        self.push = lambda tool: push(tool)[0]  # for StiffArm: where the surfaces stop a pose, by translation
         return constrain, wrench
 
 
@@ -150,7 +199,7 @@ def run_skill(skill: py_trees.behaviour.Behaviour, arm: ScriptedArm, world: Plat
               params: InsertionParams | None = None, max_ticks: int = 20000,
               belief: Pose | None = None) -> tuple[Status, Sensing, int]:
     """Tick ``skill`` on ``arm`` until it succeeds or fails; returns (status, sensing, ticks)."""
-    params = params or InsertionParams()
+    params = params or tracking_params()
     py_trees.blackboard.Blackboard.clear()
     sensing = Sensing(params, world.B if belief is None else belief)
     sensing.ingest(arm.start())

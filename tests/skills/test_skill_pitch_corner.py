@@ -4,10 +4,10 @@ import math
 
 import numpy as np
 import pytest
-from arm_doubles import PlateWorld, ScriptedArm, belief, failure_mode, run_skill
+from arm_doubles import PlateWorld, ScriptedArm, belief, failure_mode, run_skill, tracking_params
 from py_trees.common import Status
 
-from autoinsert.skills import InsertionParams, PitchCornerContact
+from autoinsert.skills import PitchCornerContact
 from autoinsert.skills.context import lowest_corner
 
 
@@ -41,7 +41,7 @@ def test_lands_on_the_floor_and_rebases_the_belief_on_it(tilt):
     in_new = np.linalg.inv(rel) @ np.append(c, 1.0)
     assert abs(in_new[2]) < 3e-5  # ... and the new belief says so
     # the corner landed well inside the believed rails, the plate tilted as asked
-    p = InsertionParams()
+    p = tracking_params()
     ox, oy = world.rec.opening_m
     assert c[0] > -ox / 2 + p.corner_inset_m - 0.001 and c[1] > -oy / 2 + p.corner_inset_y_m - 0.001
     R = world.plate(arm.pose)[:3, :3]
@@ -51,7 +51,7 @@ def test_lands_on_the_floor_and_rebases_the_belief_on_it(tilt):
 def test_backs_off_from_a_touch_far_above_the_floor_and_tries_further_in():
     world = PlateWorld()
     ox = world.rec.opening_m[0]
-    first_x = -ox / 2 + InsertionParams().corner_inset_m
+    first_x = -ox / 2 + tracking_params().corner_inset_m
 
     def floor(xy):  # a "rail top" 25 mm up under the first landing spot only, the floor elsewhere
         return np.where(xy[:, 0] < first_x + 0.005, 0.025, 0.0)
@@ -77,13 +77,13 @@ def test_fails_hung_when_every_touch_is_far_above_the_floor():
     status, _, _ = run_skill(skill, arm, world)
     assert status is Status.FAILURE
     assert failure_mode() == "hung"
-    assert skill.attempt == InsertionParams().max_attempts
+    assert skill.attempt == tracking_params().max_attempts
 
 
 def test_fails_lost_contact_after_its_attempts_when_nothing_is_there():
     world = PlateWorld()
     arm = ScriptedArm(_hover(world))  # no floor at all
-    p = InsertionParams(max_attempts=2)
+    p = tracking_params(max_attempts=2)
     skill = PitchCornerContact()
     status, _, ticks = run_skill(skill, arm, world, params=p)
     assert status is Status.FAILURE

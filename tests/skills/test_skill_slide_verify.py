@@ -4,17 +4,17 @@ import math
 
 import numpy as np
 import pytest
-from arm_doubles import PlateWorld, ScriptedArm, belief, failure_mode, run_skill
+from arm_doubles import PlateWorld, ScriptedArm, belief, failure_mode, run_skill, tracking_params
 from py_trees.common import Status
 
-from autoinsert.skills import InsertionParams, SlideToRail, VerifySeated
+from autoinsert.skills import SlideToRail, VerifySeated
 from autoinsert.skills.context import extreme_below, lowest_corner
 from autoinsert.skills.pitch_corner import tilted_plate_pose
 
 
 def _tilted_on_floor(world: PlateWorld, inset_x: float, inset_y: float) -> np.ndarray:
     """The tool pose with the plate tilted as the exploratory tree tilts it, its corner on the believed floor."""
-    p = InsertionParams()
+    p = tracking_params()
     ox, oy = world.rec.opening_m
     corner = np.array([-ox / 2 + inset_x, -oy / 2 + inset_y, 0.0])
     P = tilted_plate_pose(corner, math.radians(p.roll_deg), math.radians(p.pitch_deg), lowest_corner(world.rec),
@@ -47,7 +47,7 @@ def test_slide_retries_then_fails_lost_contact_when_no_rail_is_there():
     constrain, wrench = world.floor_and_rails(0.0)  # a floor, no rail
     start = _tilted_on_floor(world, 0.040, 0.045)
     arm = ScriptedArm(start, constrain, wrench)
-    p = InsertionParams(max_slide_m=0.03, max_attempts=2)
+    p = tracking_params(max_slide_m=0.03, max_attempts=2)
     skill = SlideToRail(0)
     status, _, _ = run_skill(skill, arm, world, params=p)
     assert status is Status.FAILURE and failure_mode() == "lost_contact"
@@ -85,7 +85,7 @@ def test_verify_fails_hung_when_no_rail_is_met():
     world = PlateWorld()
     constrain, wrench = world.floor_and_rails(0.0)  # on a floor, but nothing around it: not in the receptacle
     arm = ScriptedArm(_flat(world), constrain, wrench)
-    p = InsertionParams()
+    p = tracking_params()
     status, _, _ = run_skill(VerifySeated(), arm, world, params=p)
     assert status is Status.FAILURE and failure_mode() == "hung"
     travel = max(world.plate(T)[0, 3] for T in arm.commands)

@@ -4,7 +4,7 @@ import pytest
 
 from autoinsert.robot.model import ModelError
 from autoinsert.skills import InsertionParams
-from autoinsert.skills.context import KINEMATIC_SPEEDS, backend_params
+from autoinsert.skills.context import KINEMATIC_DEFAULTS, backend_params
 from autoinsert.trees.registry import build_tree, load_params, tree_names
 
 
@@ -35,11 +35,11 @@ def test_unknown_parameter_is_named_with_the_known_ones():
 
 def test_backend_defaults_and_overrides():
     k = backend_params("kinematic")
-    for name, v in KINEMATIC_SPEEDS.items():
+    for name, v in KINEMATIC_DEFAULTS.items():
         assert getattr(k, name) == v
     assert backend_params("pybullet") == InsertionParams() == backend_params(None)
     over = backend_params("kinematic", {"slide_speed_m_s": 0.01})
-    assert over.slide_speed_m_s == 0.01 and over.approach_speed_m_s == KINEMATIC_SPEEDS["approach_speed_m_s"]
+    assert over.slide_speed_m_s == 0.01 and over.approach_speed_m_s == KINEMATIC_DEFAULTS["approach_speed_m_s"]
 
 
 def test_load_params_from_a_yaml_file(tmp_path):
@@ -47,7 +47,7 @@ def test_load_params_from_a_yaml_file(tmp_path):
     f.write_text("roll_deg: 2.5\nmax_attempts: 4\n")
     p = load_params(f)
     assert p.roll_deg == 2.5 and p.max_attempts == 4 and p.slide_speed_m_s == InsertionParams().slide_speed_m_s
-    assert load_params(f, backend="kinematic").slide_speed_m_s == KINEMATIC_SPEEDS["slide_speed_m_s"]
+    assert load_params(f, backend="kinematic").slide_speed_m_s == KINEMATIC_DEFAULTS["slide_speed_m_s"]
     f.write_text("roll_deg: [\n")
     with pytest.raises(ModelError, match="not valid YAML"):
         load_params(f)
