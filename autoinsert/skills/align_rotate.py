@@ -47,9 +47,10 @@ class SquareToRail(ArmSkill):
     lies along the rail. Under force-only sensing (the hydraulic arm, whose
     set-points below a resolver count do not move it and whose push on a rail
     builds up with a lag, so it cannot keep a face pressed flush while it
-    turns): touch the rail twice, turned ``square_turn_deg`` either way about
-    the middle of the face's part below the rail top, so that first the corner
-    end and then the far part of that face meets it, and take the line through
+    turns): touch the rail twice, first as the plate is (the approach's yaw
+    bias turned the face's far end away from the rail, so its corner end meets
+    it), then turned back ``square_turn_deg`` about the middle of the face's
+    part below the rail top (its far end meets it), and take the line through
     the two touches. Two different parts of the plate, whose believed
     positions carry the arm's orientation error at their own lever arms, give
     the rail's heading relative to the plate as the arm believes it: the
@@ -151,20 +152,25 @@ class SquareToRail(ArmSkill):
         far_y = float(span[0, 1]) if span is not None else corner[1] + 0.2
         self.about = np.array([corner[0], (corner[1] + far_y) / 2, corner[2]])
         self.half_span = abs(far_y - corner[1]) / 2
-        a = math.radians(p.square_turn_deg)
-        self.turns = [-a, a]
+        self.turns = [0.0, math.radians(p.square_turn_deg)]  # the approach's yaw bias puts the corner end first
         self.points: list[np.ndarray] = []
         self._go_to_touch()
 
-    def _touch_pose(self) -> np.ndarray:
-        turn = self.turns[len(self.points)]
+    def _touch_pose(self, turn: float) -> np.ndarray:
         T = pivot(self.home, self.about, Z, turn)
         T[0, 3] += abs(turn) * self.half_span  # the end the turn brings nearer the rail stays as far as before
         return T
 
     def _go_to_touch(self) -> None:
-        """Move (backed off the rail, turned for the next touch) to where the next touch starts."""
-        self.command_plate(self._touch_pose())
+        """Move (backed off the rail, turned for the next touch) to where the next touch starts; a turn the wrist
+        cannot make (its pitch joint is near its limit over this receptacle) is tried at half, then a quarter."""
+        k = len(self.points)
+        for scale in (1.0, 0.5, 0.25):
+            if self.try_command_plate(self._touch_pose(self.turns[k] * scale)):
+                self.turns[k] *= scale
+                break
+        else:
+            self.command_plate(self._touch_pose(self.turns[k]))  # refused again: the workspace guard fails the tree
         self.stage, self.pushed, self.travel = "over", 0, 0.0
 
     def _touch_update(self) -> Status:

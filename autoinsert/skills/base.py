@@ -204,6 +204,20 @@ class ArmSkill(py_trees.behaviour.Behaviour):
             return
         setattr(self.bb, KEYS.COMMAND, T)
 
+    def try_command_plate(self, P_B: np.ndarray) -> bool:
+        """Like :meth:`command_plate`, but a pose the arm refuses is only reported (False), for a skill that
+        has another way to go: the arm holds, and nothing is failed."""
+        assert self.arm is not None
+        T = self.belief @ P_B @ self._tool_from_plate
+        self._last_step = None
+        try:
+            self.arm.command(T)
+        except TargetError:
+            self.arm.hold()
+            return False
+        setattr(self.bb, KEYS.COMMAND, T)
+        return True
+
     def step(self, P: np.ndarray, translation: np.ndarray, turn_rad: float = 0.0,
              about: np.ndarray | None = None) -> None:
         """Command one tick's motion: a turn about the vertical through ``about``, then ``translation`` (believed

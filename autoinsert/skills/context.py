@@ -105,10 +105,10 @@ class InsertionParams:
     # "the plate stopped following its last step", exact only where the measured pose tracks the command)
     contact_sensing: str = "force"
     friction_guess: float = 0.2  # aluminium on aluminium: a slide's drag on the floor is not a rail
-    square_turn_deg: float = 4.0  # force-only sensing: the x rail is touched turned this far either way ...
+    square_turn_deg: float = 4.0  # force-only sensing: the x rail is touched again turned this far back ...
     square_search_m: float = 0.010  # ... each within this of where the slide put the rail
     slide_hover_m: float = 0.003  # force-only sensing: slides keep the lowest point this far above the floor
-    floor_tol_m: float = 0.001  # a plate measured this close to the found floor is down on it
+    floor_tol_m: float = 0.002  # a plate measured this close to the found floor is down on it (resolver counts)
     pushed_ticks: int = 5  # ticks a rail must push back above rail_force_n before it counts as met
 
     def __post_init__(self) -> None:
@@ -201,6 +201,7 @@ KINEMATIC_DEFAULTS: dict[str, object] = {
     "floor_probe_m": 0.020,
     "max_square_deg": 6.0,
     "pushed_ticks": 3,
+    "floor_tol_m": 0.001,
     "phase_timeout_s": 60.0,
     "total_timeout_s": 240.0,
 }
