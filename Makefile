@@ -16,7 +16,7 @@ $(STAMP): $(VENV)/bin/python pyproject.toml
 	@touch $(STAMP)
 
 run: $(STAMP)
-	$(VENV)/bin/autoinsert drop
+	$(VENV)/bin/autoinsert run exploratory --sim pybullet --json
 
 test: $(STAMP) system-tools
 	$(PY) -m pytest

@@ -38,6 +38,9 @@ from .context import KEYS, NAMESPACE, InsertionParams, edge_heading
 __all__ = ["ArmSkill", "Z"]
 
 Z = np.array([0.0, 0.0, 1.0])
+_STORAGE = py_trees.blackboard.Blackboard.storage  # cleared in place by Blackboard.clear(), never replaced
+_SAMPLE_KEY, _BELIEF_KEY, _WRENCH_KEY, _COMMAND_KEY = (
+    f"{NAMESPACE}/{k}" for k in (KEYS.SAMPLE, KEYS.BELIEF, KEYS.WRENCH, KEYS.COMMAND))
 
 
 class ArmSkill(py_trees.behaviour.Behaviour):
@@ -82,13 +85,15 @@ class ArmSkill(py_trees.behaviour.Behaviour):
         return float(getattr(self.arm, "period_s", 0.01))
 
     # -- sensing ----------------------------------------------------------------------------
+    # The per-tick reads go straight to the blackboard's storage (keys this client registered for reading in
+    # __init__): the client's access checks parse the key's name on every read, a fifth of a kinematic tick.
     @property
     def sample(self) -> ArmSample:
-        return getattr(self.bb, KEYS.SAMPLE)
+        return _STORAGE[_SAMPLE_KEY]
 
     @property
     def belief(self) -> np.ndarray:
-        return getattr(self.bb, KEYS.BELIEF)
+        return _STORAGE[_BELIEF_KEY]
 
     def _belief_inv(self) -> np.ndarray:
         B = self.belief
@@ -108,7 +113,7 @@ class ArmSkill(py_trees.behaviour.Behaviour):
             Binv = self._belief_inv()
             P = Binv @ tool @ self._plate_in_tool
             R = Binv[:3, :3] @ tool[:3, :3]
-            self._now_value = (P, R, Binv[:3, :3] @ tool[:3, 3] + Binv[:3, 3], getattr(self.bb, KEYS.WRENCH))
+            self._now_value = (P, R, Binv[:3, :3] @ tool[:3, 3] + Binv[:3, 3], _STORAGE[_WRENCH_KEY])
             self._now_sample, self._now_B = sample, B
         return self._now_value
 
@@ -138,7 +143,7 @@ class ArmSkill(py_trees.behaviour.Behaviour):
         P = self.plate_pose()
         if self.senses_motion:
             return P
-        T = getattr(self.bb, KEYS.COMMAND)
+        T = _STORAGE.get(_COMMAND_KEY)
         if T is None:
             return P
         return self._belief_inv() @ T @ self._plate_in_tool

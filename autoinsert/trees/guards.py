@@ -23,6 +23,10 @@ def _key(k: str) -> str:
     return f"{NAMESPACE}/{k}"
 
 
+_FORCE_KEY, _SENSOR_KEY, _WORKSPACE_KEY, _T_KEY = (_key(k) for k in (KEYS.FORCE_N, KEYS.SENSOR_OK, KEYS.WORKSPACE_OK,
+                                                                    KEYS.T_S))
+
+
 class SimTimeout(py_trees.decorators.Timeout):
     """py_trees' Timeout on the robot's own clock (simulated time in simulation), not the wall clock."""
 
@@ -33,11 +37,11 @@ class SimTimeout(py_trees.decorators.Timeout):
         self.clock.register_key(key=KEYS.FAILURE, access=Access.WRITE)
 
     def initialise(self) -> None:
-        self.finish_time = float(self.clock.get(KEYS.T_S)) + self.duration
+        self.finish_time = float(_STORAGE[_T_KEY]) + self.duration
         self.feedback_message = ""
 
     def update(self) -> Status:
-        now = float(self.clock.get(KEYS.T_S))
+        now = float(_STORAGE[_T_KEY])
         if self.decorated.status == Status.RUNNING and now > self.finish_time:
             self.feedback_message = f"timed out after {self.duration:g} s"
             self.decorated.stop(Status.INVALID)
@@ -46,8 +50,13 @@ class SimTimeout(py_trees.decorators.Timeout):
         return self.decorated.status
 
 
+# The guards' conditions read the blackboard's storage directly (their keys are registered with the guard,
+# so they show as its reads): they run on every tick, and the client's checks parse the key's name each time.
+_STORAGE = py_trees.blackboard.Blackboard.storage
+
+
 def _force_below(limit_n: float, blackboard: Any) -> bool:
-    return float(blackboard.get(_key(KEYS.FORCE_N))) < limit_n
+    return float(_STORAGE[_FORCE_KEY]) < limit_n
 
 
 def force_guard(child: py_trees.behaviour.Behaviour, limit_n: float) -> py_trees.decorators.EternalGuard:
@@ -61,7 +70,7 @@ def force_guard(child: py_trees.behaviour.Behaviour, limit_n: float) -> py_trees
 
 
 def _sensor_ok(blackboard: Any) -> bool:
-    return bool(blackboard.get(_key(KEYS.SENSOR_OK)))
+    return bool(_STORAGE[_SENSOR_KEY])
 
 
 def sensor_guard(child: py_trees.behaviour.Behaviour) -> py_trees.decorators.EternalGuard:
@@ -72,7 +81,7 @@ def sensor_guard(child: py_trees.behaviour.Behaviour) -> py_trees.decorators.Ete
 
 
 def _in_workspace(blackboard: Any) -> bool:
-    return bool(blackboard.get(_key(KEYS.WORKSPACE_OK)))
+    return bool(_STORAGE[_WORKSPACE_KEY])
 
 
 def workspace_guard(child: py_trees.behaviour.Behaviour) -> py_trees.decorators.EternalGuard:

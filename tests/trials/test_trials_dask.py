@@ -63,3 +63,20 @@ def test_a_malformed_scheduler_address(tmp_path):
     with pytest.raises(ValueError, match="--scheduler: expected an address such as tcp://HOST:8786"):
         run_campaign(make_cfg(n=5), tmp_path / "t.db", executor="dask", scheduler="nowhere", progress=False)
     assert not any(tmp_path.iterdir())
+
+
+def test_dask_and_local_agree_on_real_kinematic_insertions(tmp_path, cluster):
+    """The same, with the real trial (the exploratory tree on the kinematic simulator), not the scripted double:
+    outcomes, simulated times and peak forces are the same numbers, whichever process ran them."""
+    from autoinsert.trials.campaign import CampaignConfig
+    from autoinsert.trials.spec import Misalignment, parse_misalign
+
+    cfg = CampaignConfig(tree="exploratory", sim="kinematic", n=4, clearances_m=(0.001,),
+                         misalignment=Misalignment(parse_misalign("x=10mm,y=10mm,z=5mm,roll=1deg,pitch=1deg,yaw=2deg")),
+                         seed=5)
+    local = run_campaign(cfg, tmp_path / "local.db", workers=2, progress=False)
+    dask = run_campaign(cfg, tmp_path / "dask.db", executor="dask", scheduler=cluster.scheduler_address,
+                        progress=False)
+    assert local.complete and dask.complete and dask.ran == 4
+    assert outcomes(tmp_path / "dask.db") == outcomes(tmp_path / "local.db")
+    assert local.summary["successes"] == 4  # seated, as the kinematic benchmark says they are
