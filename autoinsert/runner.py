@@ -77,7 +77,8 @@ def run_insertion(
     wall0 = time.perf_counter()
     py_trees.blackboard.Blackboard.clear()  # the blackboard is global: nothing leaks between insertions
     root = build_tree(tree_name, params)
-    sensing = Sensing(params, receptacle.nominal().pose_in_base())
+    nominal = receptacle.nominal()
+    sensing = Sensing(params, nominal.pose_in_base(), receptacle=nominal)
     sample = arm.start()
     sensing.ingest(sample)
     py_trees.trees.setup(root, arm=arm, receptacle=receptacle.nominal(), params=params)

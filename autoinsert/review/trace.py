@@ -171,6 +171,8 @@ def _plain(v: Any) -> Any:
 
 def _contact(c: Any) -> dict[str, Any] | None:
     """The parts of a contact estimate the replay draws (kind, point, force, face, why)."""
+    if hasattr(c, "computed"):  # the sensing handler's lazy view: recorded only when a skill asked for it
+        c = c.computed()
     if c is None:
         return None
     d = c.as_dict() if hasattr(c, "as_dict") else (asdict(c) if is_dataclass(c) else None)

@@ -335,6 +335,16 @@ class RotateIntoPlace(ArmSkill):
             self.phase("lowering into the opening")
         return Status.RUNNING
 
+    def _where_pushed(self, P: np.ndarray) -> np.ndarray:
+        """Where (x, y from the plate centre, believed axes) the rail edge the plate hangs on pushes it: the
+        perception's contact point when it finds one point, else the centre of pressure of the vertical push."""
+        est = self.contact_estimate()
+        if est is not None and est.kind == "point" and est.point_plate_m is not None:
+            return (P[:3, :3] @ np.asarray(est.point_plate_m))[:2]
+        F = self.force_B()
+        M = self.moment_B_about(P[:3, 3])
+        return np.array([-M[1], M[0]]) / max(F[2], 1.0)
+
     def _landed(self, P: np.ndarray) -> Status:
         assert self.receptacle is not None
         self.hold()
@@ -347,9 +357,7 @@ class RotateIntoPlace(ArmSkill):
         self.attempt += 1
         if self.attempt >= self.params.max_attempts:
             return self.fail("hung", f"stopped {z * 1e3:.1f} mm above the floor: on a rail's edge")
-        F = self.force_B()
-        M = self.moment_B_about(P[:3, 3])
-        r = np.array([-M[1], M[0]]) / max(F[2], 1.0)  # where the rail edge pushes, from the plate centre
+        r = self._where_pushed(P)
         away = np.zeros(2)
         k = int(np.argmax(np.abs(r) / np.array([self.receptacle.plate.width_m, self.receptacle.plate.length_m])))
         away[k] = -math.copysign(0.0003, r[k])

@@ -39,8 +39,8 @@ __all__ = ["ArmSkill", "Z"]
 
 Z = np.array([0.0, 0.0, 1.0])
 _STORAGE = py_trees.blackboard.Blackboard.storage  # cleared in place by Blackboard.clear(), never replaced
-_SAMPLE_KEY, _BELIEF_KEY, _WRENCH_KEY, _COMMAND_KEY = (
-    f"{NAMESPACE}/{k}" for k in (KEYS.SAMPLE, KEYS.BELIEF, KEYS.WRENCH, KEYS.COMMAND))
+_SAMPLE_KEY, _BELIEF_KEY, _WRENCH_KEY, _COMMAND_KEY, _CONTACT_KEY = (
+    f"{NAMESPACE}/{k}" for k in (KEYS.SAMPLE, KEYS.BELIEF, KEYS.WRENCH, KEYS.COMMAND, KEYS.CONTACT))
 
 
 class ArmSkill(py_trees.behaviour.Behaviour):
@@ -116,6 +116,12 @@ class ArmSkill(py_trees.behaviour.Behaviour):
             self._now_value = (P, R, Binv[:3, :3] @ tool[:3, 3] + Binv[:3, 3], _STORAGE[_WRENCH_KEY])
             self._now_sample, self._now_B = sample, B
         return self._now_value
+
+    def contact_estimate(self) -> "ContactEstimate | None":  # noqa: F821
+        """The perception's contact estimate for this tick's averaged wrench (None when the sensing handler was
+        not given the receptacle). It costs 10-40 ms in contact: ask at decision points, not every tick."""
+        view = _STORAGE.get(_CONTACT_KEY)
+        return None if view is None else view.estimate()
 
     def plate_pose(self) -> np.ndarray:
         """The plate pose the arm believes, in the believed receptacle frame."""

@@ -3,7 +3,12 @@
 It runs before every tree tick (observation lives here, not in the behaviours):
 the wrench is averaged over the decision window, the force magnitude and its
 peak are kept for the force guard, and the readings are checked for sanity
-(finite, in range, not frozen).
+(finite, in range, not frozen). Given the receptacle, it also puts a
+:class:`ContactView` of the tick on the blackboard: the perception's contact
+estimate (point, face, candidates, multi-contact verdict) for the averaged
+wrench and the believed plate pose, computed when a skill first asks for it
+that tick (in contact it costs 10-40 ms, several control periods: skills ask
+at their decision points, not every tick).
 """
 
 from __future__ import annotations
@@ -18,22 +23,66 @@ from py_trees.common import Access
 from ..robot.arm import ArmSample
 from ..skills.context import KEYS, NAMESPACE, InsertionParams
 
-__all__ = ["Sensing"]
+__all__ = ["Sensing", "ContactView"]
 
 FROZEN_TICKS = 50
 MAX_PLAUSIBLE_N = 20000.0
 
 
-class Sensing:
-    """Blackboard writer for one insertion; ``belief`` is the receptacle pose the planner is told."""
+class ContactView:
+    """The contact estimate of one tick, computed on the first :meth:`estimate` call and kept."""
 
-    def __init__(self, params: InsertionParams, belief: np.ndarray, name: str = "sensing") -> None:
+    __slots__ = ("_estimator", "_wrench", "_std", "_n", "_tool", "_belief", "_plate_in_tool", "_result")
+
+    def __init__(self, estimator: object, wrench_tool: np.ndarray, std: np.ndarray, n: int, tool_pose: np.ndarray,
+                 belief: np.ndarray, plate_in_tool: np.ndarray) -> None:
+        self._estimator, self._wrench, self._std, self._n = estimator, wrench_tool, std, n
+        self._tool, self._belief, self._plate_in_tool = tool_pose, belief, plate_in_tool
+        self._result: object = None
+
+    def computed(self) -> "ContactEstimate | None":  # noqa: F821
+        """The estimate if a skill asked for it this tick, else None (observers must not pay for it)."""
+        return self._result  # type: ignore[return-value]
+
+    def estimate(self) -> "ContactEstimate":  # noqa: F821
+        """The :class:`autoinsert.perception.records.ContactEstimate` of the averaged wrench (tool frame)."""
+        if self._result is None:
+            from ..perception.wrist import WristReading
+
+            cov = np.diag(np.maximum(self._std, 1e-9) ** 2 / self._n)
+            reading = WristReading(np.asarray(self._wrench, float), cov, self._n)
+            plate_in_R = np.linalg.solve(self._belief, self._tool) @ self._plate_in_tool  # believed
+            self._result = self._estimator.estimate(reading, plate_in_R)  # type: ignore[attr-defined]
+        return self._result  # type: ignore[return-value]
+
+
+class Sensing:
+    """Blackboard writer for one insertion; ``belief`` is the receptacle pose the planner is told.
+
+    With ``receptacle`` (the nominal geometry the planner knows), each tick also
+    carries a :class:`ContactView` under ``KEYS.CONTACT``.
+    """
+
+    def __init__(self, params: InsertionParams, belief: np.ndarray, name: str = "sensing",
+                 receptacle: object = None) -> None:
         self.params = params
         self.window: deque[np.ndarray] = deque(maxlen=params.average_window)
         self.bb = py_trees.blackboard.Client(name=name, namespace=NAMESPACE)
         for key in (KEYS.SAMPLE, KEYS.T_S, KEYS.WRENCH, KEYS.FORCE_N, KEYS.PEAK_FORCE_N, KEYS.SENSOR_OK,
-                    KEYS.BELIEF, KEYS.WORKSPACE_OK, KEYS.FAILURE, KEYS.PHASE, KEYS.COMMAND):
+                    KEYS.BELIEF, KEYS.WORKSPACE_OK, KEYS.FAILURE, KEYS.PHASE, KEYS.COMMAND, KEYS.CONTACT):
             self.bb.register_key(key=key, access=Access.WRITE)
+        self.bb.set(KEYS.CONTACT, None)
+        self._estimator: object = None
+        if receptacle is not None:
+            from ..perception.contact import ContactEstimator
+
+            plate = receptacle.plate  # type: ignore[attr-defined]
+            # the wrench arrives in tool axes about the tool origin: the tool frame is the estimator's "sensor"
+            self._estimator = ContactEstimator(plate.boxes_in_plate(), plate.plate_in_tool(),
+                                               receptacle.boxes_in_receptacle())  # type: ignore[attr-defined]
+            self._plate_in_tool = plate.plate_in_tool()
+            self._contact_slot = py_trees.blackboard.Blackboard.absolute_name(NAMESPACE, KEYS.CONTACT)
+            self._belief_slot = py_trees.blackboard.Blackboard.absolute_name(NAMESPACE, KEYS.BELIEF)
         self.bb.set(KEYS.BELIEF, np.asarray(belief, dtype=float).copy())
         self.bb.set(KEYS.WORKSPACE_OK, True)
         self.bb.set(KEYS.FAILURE, None)
@@ -76,6 +125,10 @@ class Sensing:
         if force > self.peak_force_n:
             self.peak_force_n = force
         values = (sample, sample.t_s, avg, force, self.peak_force_n, sane)
+        if self._estimator is not None:
+            storage = py_trees.blackboard.Blackboard.storage
+            storage[self._contact_slot] = ContactView(self._estimator, avg, sample.wrench_std, max(len(self.window), 1),
+                                                      sample.tool_pose, storage[self._belief_slot], self._plate_in_tool)
         storage = py_trees.blackboard.Blackboard.storage
         if py_trees.blackboard.Blackboard.activity_stream is None:
             # what the client's attribute writes end in, without their per-write access checks (done once above)
