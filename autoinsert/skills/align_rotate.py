@@ -203,7 +203,9 @@ class SquareToRail(ArmSkill):
         self.travel += p.slide_speed_m_s * self.dt
         if self.travel > RELIEVE_RAIL_M + p.square_search_m + self._extra_m():
             return self.fail("lost_contact", f"the x rail was not met at touch {len(self.points) + 1} along it")
-        self.step(P, np.array([-p.slide_speed_m_s * self.dt, 0.0, 0.0]))
+        d = self.clear_floor()
+        d[0] = -p.slide_speed_m_s * self.dt
+        self.step(P, d)
         return Status.RUNNING
 
     def _face_point(self, P: np.ndarray, far: bool) -> np.ndarray | None:

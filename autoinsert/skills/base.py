@@ -188,6 +188,14 @@ class ArmSkill(py_trees.behaviour.Behaviour):
                 d[k] = self.params.creep_m
         return d
 
+    def clear_floor(self) -> np.ndarray:
+        """Force-only sensing, hovering: a rise (believed frame) while the floor is felt pushing up, which it
+        does only when the arm's error at this pose puts the floor nearer than the hover height."""
+        d = np.zeros(3)
+        if self.force_B()[2] > self.params.touch_force_n:
+            d[2] = self.params.slide_speed_m_s * self.dt
+        return d
+
     def pushback_n(self, axis: int, sign: float = 1.0) -> float:
         """The force [N] a surface ahead pushes back with, along ``sign * axis`` (believed frame), beyond what
         sliding friction on the floor explains (the floor's push times the friction coefficient)."""

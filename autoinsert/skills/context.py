@@ -107,7 +107,7 @@ class InsertionParams:
     friction_guess: float = 0.2  # aluminium on aluminium: a slide's drag on the floor is not a rail
     square_turn_deg: float = 4.0  # force-only sensing: the x rail is touched again turned this far back ...
     square_search_m: float = 0.010  # ... each within this of where the slide put the rail
-    slide_hover_m: float = 0.003  # force-only sensing: slides keep the lowest point this far above the floor
+    slide_hover_m: float = 0.006  # force-only sensing: slides keep the lowest point this far above the floor
     floor_tol_m: float = 0.002  # a plate measured this close to the found floor is down on it (resolver counts)
     pushed_ticks: int = 5  # ticks a rail must push back above rail_force_n before it counts as met
 

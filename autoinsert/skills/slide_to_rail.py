@@ -78,7 +78,7 @@ class SlideToRail(ArmSkill):
             return self._found(P)
         if abs(P[self.axis, 3] - self.start[self.axis, 3]) > p.max_slide_m * (1.0 + 0.5 * self.attempt):
             return self._retry()
-        d = self.press((2, *self.keep_axes)) if self.senses_motion else np.zeros(3)
+        d = self.press((2, *self.keep_axes)) if self.senses_motion else self.clear_floor()
         far = self.attempt == 0 and abs(P[self.axis, 3] - self.start[self.axis, 3]) < self.free_m
         d[self.axis] = -(p.free_speed_m_s if far else p.slide_speed_m_s) * self.dt
         self.step(P, d)
