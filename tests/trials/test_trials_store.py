@@ -122,11 +122,12 @@ def test_ctrl_c_stops_cleanly_with_what_is_done_saved(tmp_path):
         if count[0] == 10:
             os.kill(os.getpid(), signal.SIGINT)
 
+    before = signal.getsignal(signal.SIGINT)  # default_int_handler, or SIG_IGN under a background shell job
     run = run_campaign(cfg, db, workers=2, progress=False, on_result=interrupt_after_ten)
     assert run.interrupted and not run.complete
     stored = len(_rows(db))
     assert 10 <= stored < 200 and run.summary["n"] == stored == run.ran
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler restored
+    assert signal.getsignal(signal.SIGINT) is before  # handler restored
     rest = run_campaign(cfg, db, workers=2, progress=False)
     assert rest.complete and rest.ran == 200 - stored
     assert outcomes(db) == _expected(cfg)
