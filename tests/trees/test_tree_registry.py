@@ -20,6 +20,8 @@ def test_unknown_tree_error_lists_the_known_ones():
     ({"slide_speed_m_s": float("nan")}, "slide_speed_m_s"),
     ({"touch_force_n": True}, "touch_force_n"),
     ({"force_limit_n": 20.0}, "force_limit_n"),
+    ({"contact_sensing": "psychic"}, "contact_sensing"),
+    ({"pushed_ticks": 0}, "pushed_ticks"),
 ])
 def test_parameter_validation_names_the_field(kw, field):
     with pytest.raises(ModelError, match=rf"InsertionParams\.{field}"):
@@ -38,6 +40,7 @@ def test_backend_defaults_and_overrides():
     for name, v in KINEMATIC_DEFAULTS.items():
         assert getattr(k, name) == v
     assert backend_params("pybullet") == InsertionParams() == backend_params(None)
+    assert k.contact_sensing == "motion+force" and InsertionParams().contact_sensing == "force"  # hydraulic arm
     over = backend_params("kinematic", {"slide_speed_m_s": 0.01})
     assert over.slide_speed_m_s == 0.01 and over.approach_speed_m_s == KINEMATIC_DEFAULTS["approach_speed_m_s"]
 
