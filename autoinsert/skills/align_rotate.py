@@ -252,7 +252,7 @@ class RotateIntoPlace(ArmSkill):
     """Lift just clear of the rails, turn level and square over the seat, lower in, settle into the rails' corner.
 
     Recovery: a descent stopped above the floor (on a rail's edge) lifts again,
-    moves 0.3 mm away from the side that touched and tries again, up to
+    moves ``seat_step_m`` away from the side that touched and tries again, up to
     ``max_attempts`` (then ``hung``); the rails not met within the clearance
     while settling fails with ``lost_contact``.
     """
@@ -298,7 +298,11 @@ class RotateIntoPlace(ArmSkill):
                 return self.fail("jammed", "a free-space move was blocked")
             return Status.RUNNING
         if self.stage == "lower":
-            if self.followed(P, axis=2) is False or self.force_B()[2] > p.touch_force_n:
+            Fz = self.force_B()[2]
+            # under force-only sensing a landing counts once the push of the last one has died away (the hydraulic
+            # arm lets go slowly: a fresh descent would otherwise "land" on the old push at once)
+            self.armed = self.armed or self.senses_motion or Fz < 0.5 * p.touch_force_n
+            if self.followed(P, axis=2) is False or (self.armed and Fz > p.touch_force_n):
                 return self._landed(P)
             z = lowest_z(P, self.receptacle)
             if z < -0.005:
@@ -333,6 +337,7 @@ class RotateIntoPlace(ArmSkill):
             self.phase("turning level and square over the seat")
         else:
             self.stage = "lower"
+            self.armed = False
             self._last_step = None
             self.phase("lowering into the opening")
         return Status.RUNNING
@@ -362,7 +367,7 @@ class RotateIntoPlace(ArmSkill):
         r = self._where_pushed(P)
         away = np.zeros(2)
         k = int(np.argmax(np.abs(r) / np.array([self.receptacle.plate.width_m, self.receptacle.plate.length_m])))
-        away[k] = -math.copysign(0.0003, r[k])
+        away[k] = -math.copysign(self.params.seat_step_m, r[k])
         self.offset = self.offset + away
         self._move(self._seat(self.receptacle.rail_m + self.params.lift_clearance_m), "lower")
         self.phase(f"hung {z * 1e3:.1f} mm up: lifting, moving {away * 1e3} mm, attempt {self.attempt + 1}")

@@ -108,6 +108,7 @@ class InsertionParams:
     square_turn_deg: float = 4.0  # force-only sensing: the x rail is touched again turned this far back ...
     square_search_m: float = 0.010  # ... each within this of where the slide put the rail
     slide_hover_m: float = 0.006  # force-only sensing: slides keep the lowest point this far above the floor
+    seat_step_m: float = 0.001  # a plate hung on a rail's edge moves this far away from it (a resolver count)
     floor_tol_m: float = 0.002  # a plate measured this close to the found floor is down on it (resolver counts)
     pushed_ticks: int = 5  # ticks a rail must push back above rail_force_n before it counts as met
 
@@ -145,6 +146,7 @@ class InsertionParams:
             "friction_guess": (0.0, 1.0),
             "pushed_ticks": (1, 200),
             "floor_tol_m": (0.0001, 0.01),
+            "seat_step_m": (0.00005, 0.005),
             "slide_hover_m": (0.0, 0.02),
             "square_turn_deg": (0.5, 15.0),
             "square_search_m": (0.001, 0.05),
@@ -202,6 +204,7 @@ KINEMATIC_DEFAULTS: dict[str, object] = {
     "max_square_deg": 6.0,
     "pushed_ticks": 3,
     "floor_tol_m": 0.001,
+    "seat_step_m": 0.0003,
     "phase_timeout_s": 60.0,
     "total_timeout_s": 240.0,
 }
