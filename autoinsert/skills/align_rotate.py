@@ -299,10 +299,11 @@ class RotateIntoPlace(ArmSkill):
             return Status.RUNNING
         if self.stage == "lower":
             Fz = self.force_B()[2]
-            # under force-only sensing a landing counts once the push of the last one has died away (the hydraulic
-            # arm lets go slowly: a fresh descent would otherwise "land" on the old push at once)
+            # under force-only sensing a landing at the touch force counts once the push of the last one has died
+            # away (the hydraulic arm lets go slowly: a fresh descent would "land" on the old push at once); a
+            # push three times as hard counts at any time
             self.armed = self.armed or self.senses_motion or Fz < 0.5 * p.touch_force_n
-            if self.followed(P, axis=2) is False or (self.armed and Fz > p.touch_force_n):
+            if self.followed(P, axis=2) is False or Fz > (1.0 if self.armed else 3.0) * p.touch_force_n:
                 return self._landed(P)
             z = lowest_z(P, self.receptacle)
             if z < -0.005:
