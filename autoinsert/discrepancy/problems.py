@@ -95,6 +95,21 @@ class _Problem:
     def true_angles(self, params: dict) -> np.ndarray:
         return reading_corrections(params).true_angles(self.q, self.tau_g)
 
+    def _cached_kinematics(self, params: dict, compute: Any) -> Any:
+        """``compute(kin, true_angles)`` for these parameters, memoised on the geometry and the true angles
+        (a least-squares fit asks for the same forward kinematics many times)."""
+        kin = self.kinematics(params)
+        qt = self.true_angles(params)
+        key = (_geo_key(params), qt.tobytes())
+        hit = self._fk_cache.get(key)
+        if hit is not None:
+            return hit
+        out = compute(kin, qt)
+        if len(self._fk_cache) > 256:
+            self._fk_cache.clear()
+        self._fk_cache[key] = out
+        return out
+
     def measured(self) -> np.ndarray:
         raise NotImplementedError
 
@@ -196,21 +211,15 @@ class PoseProblem(_Problem):
         return self.xyz
 
     def _fk(self, params: dict) -> np.ndarray:
-        kin = self.kinematics(params)
-        qt = self.true_angles(params)
-        key = (_geo_key(params), qt.tobytes())
-        hit = self._fk_cache.get(key)
-        if hit is not None:
-            return hit
+        return self._cached_kinematics(params, self._tool_points)
+
+    def _tool_points(self, kin: Any, qt: np.ndarray) -> np.ndarray:
         m, d = kin.pin_model, kin.data
         fid = kin.frame_id("tool")
         out = np.empty((self.n, 3))
         for i in range(self.n):
             pin.forwardKinematics(m, d, qt[i])
             out[i] = pin.updateFramePlacement(m, d, fid).translation
-        if len(self._fk_cache) > 256:
-            self._fk_cache.clear()
-        self._fk_cache[key] = out
         return out
 
     def predict(self, params: dict) -> np.ndarray:
@@ -267,12 +276,9 @@ class WrenchProblem(_Problem):
         return self.wrench
 
     def _frames(self, params: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        kin = self.kinematics(params)
-        qt = self.true_angles(params)
-        key = (_geo_key(params), qt.tobytes())
-        hit = self._fk_cache.get(key)
-        if hit is not None:
-            return hit
+        return self._cached_kinematics(params, self._sensor_and_tool_frames)
+
+    def _sensor_and_tool_frames(self, kin: Any, qt: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         m, d = kin.pin_model, kin.data
         fs, ft = kin.frame_id("wrist_sensor"), kin.frame_id("tool")
         Rs, ps, Rt, pt = (np.empty((self.n, 3, 3)), np.empty((self.n, 3)), np.empty((self.n, 3, 3)), np.empty((self.n, 3)))
@@ -282,11 +288,7 @@ class WrenchProblem(_Problem):
             Rs[i], ps[i] = s.rotation, s.translation
             t = pin.updateFramePlacement(m, d, ft)
             Rt[i], pt[i] = t.rotation, t.translation
-        if len(self._fk_cache) > 256:
-            self._fk_cache.clear()
-        out = (Rs, ps, Rt, pt)
-        self._fk_cache[key] = out
-        return out
+        return Rs, ps, Rt, pt
 
     def predict(self, params: dict) -> np.ndarray:
         Rs, ps, Rt, pt = self._frames(params)

@@ -62,7 +62,8 @@ def test_tree_show_png_needs_a_file() -> None:
         _run(["tree", "show", "direct", "--format", "png"])
 
 
-@pytest.mark.skipif(shutil.which("dot") is None, reason="Graphviz's dot is not installed")
+@pytest.mark.skipif(shutil.which("dot") is None,
+                    reason="Graphviz's dot is not installed (`make test` installs it via `make system-tools`)")
 def test_tree_show_png(tmp_path: Path) -> None:
     out = tmp_path / "tree.png"
     assert _run(["tree", "show", "exploratory", "--format", "png", "-o", str(out)]) == 0

@@ -81,7 +81,8 @@ def test_pictures_show_the_configured_parameters() -> None:
     assert "touch_force_n=12 N" in display.render(root, "unicode", params)
 
 
-@pytest.mark.skipif(shutil.which("dot") is None, reason="Graphviz's dot is not installed (make setup installs it)")
+@pytest.mark.skipif(shutil.which("dot") is None,
+                    reason="Graphviz's dot is not installed (`make test` installs it via `make system-tools`)")
 @pytest.mark.parametrize("fmt", ["svg", "png"])
 def test_svg_and_png_with_graphviz(fmt: str) -> None:
     out = display.render(build_tree("direct"), fmt)

@@ -17,7 +17,7 @@ from autoinsert.review.trace import geometry_of, read_trace
 
 CHROMIUM = next((shutil.which(n) for n in ("chromium", "chromium-browser", "google-chrome") if shutil.which(n)), None)
 needs_chromium = pytest.mark.skipif(CHROMIUM is None, reason="no chromium binary (Debian package `chromium`; "
-                                                              "`make setup` installs it)")
+                                                              "`make test` installs it via `make system-tools`)")
 
 
 def test_page_is_self_contained(short_trace, tmp_path: Path) -> None:

@@ -92,7 +92,7 @@ def test_bad_input_exits_2_and_leaves_no_store(tmp_path, capsys, extra, message)
 
 
 def test_unreachable_scheduler_exits_2(tmp_path, capsys):
-    pytest.importorskip("distributed")
+    pytest.importorskip("distributed", reason="the dask extra: pip install 'autoinsert[dask]' (make test installs it)")
     rc = main(_trials(tmp_path, "--executor", "dask", "--scheduler", "tcp://127.0.0.1:1", "--connect-timeout", "1"))
     assert rc == 2
     assert "cannot reach the Dask scheduler at tcp://127.0.0.1:1" in capsys.readouterr().err
