@@ -19,6 +19,16 @@ import numpy as np
 __all__ = ["write_plots"]
 
 
+def _save(fig: Any, path: Path) -> str:
+    """Lay out, write (90 dpi) and close ``fig``; returns the path written."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return str(path)
+
+
 def write_plots(directory: str | Path, data: dict[str, Any]) -> list[str]:
     import matplotlib
 
@@ -74,11 +84,7 @@ def write_plots(directory: str | Path, data: dict[str, Any]) -> list[str]:
         ax.set_ylabel(ylab, fontsize=8)
         ax.legend(fontsize=6, loc="upper right", ncol=2)
     axes[0, 0].set_title(f"{kind} log: residual where the disagreement lived (verdict: {data['verdict']})", fontsize=9)
-    fig.tight_layout()
-    p = out_dir / "residual_vs_features.png"
-    fig.savefig(p, dpi=90)
-    plt.close(fig)
-    written.append(str(p))
+    written.append(_save(fig, out_dir / "residual_vs_features.png"))
 
     fig, ax = plt.subplots(figsize=(6.5, 3.6))
     wb, wa = data["w_before"].reshape(-1), data["w_after"].reshape(-1)
@@ -92,11 +98,7 @@ def write_plots(directory: str | Path, data: dict[str, Any]) -> list[str]:
     ax.set_ylabel("density")
     ax.set_title(f"{kind} log: residuals against the noise model", fontsize=9)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    p = out_dir / "residual_histogram.png"
-    fig.savefig(p, dpi=90)
-    plt.close(fig)
-    written.append(str(p))
+    written.append(_save(fig, out_dir / "residual_histogram.png"))
 
     fig, ax = plt.subplots(figsize=(6.5, 3.2))
     ch = list(data["channel_names"])
@@ -108,9 +110,5 @@ def write_plots(directory: str | Path, data: dict[str, Any]) -> list[str]:
     ax.set_ylabel("held-out RMS [mm]" if pose else "held-out RMS / σ")
     ax.set_title(f"{kind} log: held-out RMS per {'axis' if pose else 'channel'}", fontsize=9)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    p = out_dir / f"residual_per_{'axis' if pose else 'channel'}.png"
-    fig.savefig(p, dpi=90)
-    plt.close(fig)
-    written.append(str(p))
+    written.append(_save(fig, out_dir / f"residual_per_{'axis' if pose else 'channel'}.png"))
     return written

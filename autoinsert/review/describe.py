@@ -202,26 +202,21 @@ def _keys(node: py_trees.behaviour.Behaviour) -> tuple[tuple[str, ...], tuple[st
     return tuple(sorted(short_key(k) for k in reads)), tuple(sorted(short_key(k) for k in writes))
 
 
+_KINDS: tuple[tuple[type, str], ...] = (  # most specific first
+    (py_trees.composites.Selector, "selector"),
+    (py_trees.composites.Sequence, "sequence"),
+    (py_trees.composites.Parallel, "parallel"),
+    (py_trees.decorators.EternalGuard, "guard"),
+    (py_trees.decorators.Timeout, "timeout"),
+    (py_trees.decorators.Retry, "retry"),
+    (py_trees.decorators.Decorator, "decorator"),
+    (py_trees.composites.Composite, "composite"),
+    (ArmSkill, "skill"),
+)
+
+
 def _kind(node: py_trees.behaviour.Behaviour) -> str:
-    if isinstance(node, py_trees.composites.Selector):
-        return "selector"
-    if isinstance(node, py_trees.composites.Sequence):
-        return "sequence"
-    if isinstance(node, py_trees.composites.Parallel):
-        return "parallel"
-    if isinstance(node, py_trees.decorators.EternalGuard):
-        return "guard"
-    if isinstance(node, py_trees.decorators.Timeout):
-        return "timeout"
-    if isinstance(node, py_trees.decorators.Retry):
-        return "retry"
-    if isinstance(node, py_trees.decorators.Decorator):
-        return "decorator"
-    if isinstance(node, py_trees.composites.Composite):
-        return "composite"
-    if isinstance(node, ArmSkill):
-        return "skill"
-    return "behaviour"
+    return next((name for cls, name in _KINDS if isinstance(node, cls)), "behaviour")
 
 
 def _params(node: py_trees.behaviour.Behaviour, kind: str, params: InsertionParams) -> dict[str, Any]:
