@@ -27,7 +27,7 @@ import numpy as np
 from py_trees.common import Status
 
 from .base import ArmSkill, Z
-from .context import extreme_below, extreme_point_below, face_heading, lowest_z, pivot, points_below
+from .context import extreme_below, extreme_point_below, face_heading, lowest_corner, lowest_z, pivot, points_below
 from .slide_to_rail import BLOCKED_TICKS
 
 __all__ = ["SquareToRail", "RotateIntoPlace"]
@@ -147,8 +147,7 @@ class SquareToRail(ArmSkill):
         p = self.params
         self.home = self.motion_base()  # backed off the rail by the slide that found it
         span = extreme_point_below(self.home, self.receptacle, 1, 1.0, self.receptacle.rail_m)  # -x face's far end
-        corner = self.home[:3, :3] @ np.array([-self.receptacle.plate.width_m / 2,
-                                               -self.receptacle.plate.length_m / 2, 0.0]) + self.home[:3, 3]
+        corner = self.home[:3, :3] @ lowest_corner(self.receptacle) + self.home[:3, 3]
         far_y = float(span[0, 1]) if span is not None else corner[1] + 0.2
         self.about = np.array([corner[0], (corner[1] + far_y) / 2, corner[2]])
         self.half_span = abs(far_y - corner[1]) / 2

@@ -210,6 +210,19 @@ class ArmSkill(py_trees.behaviour.Behaviour):
         A pose the arm refuses (outside the workspace or the joint limits) is
         not an exception here: the arm holds, and the workspace guard fails the tree.
         """
+        refused = self._send(P_B)
+        if refused is not None:
+            self.bb.set(KEYS.WORKSPACE_OK, False)
+            self.bb.set(KEYS.FAILURE, "fault")
+            self.feedback_message = refused
+
+    def try_command_plate(self, P_B: np.ndarray) -> bool:
+        """Like :meth:`command_plate`, but a pose the arm refuses is only reported (False), for a skill that
+        has another way to go: the arm holds, and nothing is failed."""
+        return self._send(P_B) is None
+
+    def _send(self, P_B: np.ndarray) -> str | None:
+        """Command the tool pose for ``P_B``; on a refusal hold and return why (else None)."""
         assert self.arm is not None
         T = self.belief @ P_B @ self._tool_from_plate
         self._last_step = None
@@ -217,25 +230,9 @@ class ArmSkill(py_trees.behaviour.Behaviour):
             self.arm.command(T)
         except TargetError as exc:
             self.arm.hold()
-            self.bb.set(KEYS.WORKSPACE_OK, False)
-            self.bb.set(KEYS.FAILURE, "fault")
-            self.feedback_message = str(exc)
-            return
+            return str(exc)
         setattr(self.bb, KEYS.COMMAND, T)
-
-    def try_command_plate(self, P_B: np.ndarray) -> bool:
-        """Like :meth:`command_plate`, but a pose the arm refuses is only reported (False), for a skill that
-        has another way to go: the arm holds, and nothing is failed."""
-        assert self.arm is not None
-        T = self.belief @ P_B @ self._tool_from_plate
-        self._last_step = None
-        try:
-            self.arm.command(T)
-        except TargetError:
-            self.arm.hold()
-            return False
-        setattr(self.bb, KEYS.COMMAND, T)
-        return True
+        return None
 
     def step(self, P: np.ndarray, translation: np.ndarray, turn_rad: float = 0.0,
              about: np.ndarray | None = None) -> None:

@@ -23,6 +23,10 @@ def _key(k: str) -> str:
     return f"{NAMESPACE}/{k}"
 
 
+# The guards' conditions and the timeouts' clocks read the blackboard's storage directly (their keys are
+# registered with them, so they show as their reads): they run on every tick, and the client's checks parse
+# the key's name each time.
+_STORAGE = py_trees.blackboard.Blackboard.storage
 _FORCE_KEY, _SENSOR_KEY, _WORKSPACE_KEY, _T_KEY = (_key(k) for k in (KEYS.FORCE_N, KEYS.SENSOR_OK, KEYS.WORKSPACE_OK,
                                                                     KEYS.T_S))
 
@@ -48,11 +52,6 @@ class SimTimeout(py_trees.decorators.Timeout):
             self.clock.set(KEYS.FAILURE, "timeout")
             return Status.FAILURE
         return self.decorated.status
-
-
-# The guards' conditions read the blackboard's storage directly (their keys are registered with the guard,
-# so they show as its reads): they run on every tick, and the client's checks parse the key's name each time.
-_STORAGE = py_trees.blackboard.Blackboard.storage
 
 
 def _force_below(limit_n: float, blackboard: Any) -> bool:

@@ -12,6 +12,7 @@ the runner does) until it ends.
 
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 import numpy as np
@@ -21,7 +22,8 @@ from py_trees.common import Status
 from autoinsert.fixture import ReceptacleGeometry
 from autoinsert.robot.arm import ArmSample
 from autoinsert.skills import InsertionParams
-from autoinsert.skills.context import KEYS, NAMESPACE, backend_params, plate_pose_in, points_below, tool_target
+from autoinsert.skills.context import (KEYS, NAMESPACE, backend_params, lowest_corner, plate_pose_in, points_below,
+                                      tool_target)
 from autoinsert.trees.sensing import Sensing
 
 Pose = np.ndarray
@@ -142,6 +144,17 @@ class PlateWorld:
     def wrench_B(self, tool: Pose, force_B: np.ndarray) -> np.ndarray:
         """The wrist reading (tool axes, no moment) of a contact force given in the believed axes."""
         return np.concatenate([tool[:3, :3].T @ (self.B[:3, :3] @ np.asarray(force_B, float)), np.zeros(3)])
+
+    def tilted(self, params: InsertionParams, inset_x: float, inset_y: float, height: float = 0.0) -> Pose:
+        """The tool pose with the plate tilted as the exploratory tree tilts it (``params``' roll, pitch and yaw
+        bias), its low corner ``height`` above the believed floor, inset from the believed -x and -y rails."""
+        from autoinsert.skills.pitch_corner import tilted_plate_pose
+
+        ox, oy = self.rec.opening_m
+        corner = np.array([-ox / 2 + inset_x, -oy / 2 + inset_y, height])
+        P = tilted_plate_pose(corner, math.radians(params.roll_deg), math.radians(params.pitch_deg),
+                              lowest_corner(self.rec), -math.radians(params.yaw_bias_deg))
+        return self.tool(P)
 
     def shift_B(self, tool: Pose, d_B: np.ndarray) -> Pose:
         """``tool`` moved by ``d_B`` (believed axes)."""

@@ -17,19 +17,14 @@ from arm_doubles import PlateWorld, StiffArm, belief, run_skill
 from py_trees.common import Status
 
 from autoinsert.skills import InsertionParams, PitchCornerContact, SlideToRail, SquareToRail
-from autoinsert.skills.context import edge_heading, extreme_below, lowest_corner, rotation_about
-from autoinsert.skills.pitch_corner import tilted_plate_pose
+from autoinsert.skills.context import edge_heading, extreme_below, points_below, rotation_about
 
 FORCE = InsertionParams(average_window=1, pushed_ticks=2)  # the double has no noise: decide on each reading
 DEG = math.pi / 180
 
 
 def _tilted(world: PlateWorld, inset_x: float, inset_y: float, height: float = 0.0) -> np.ndarray:
-    ox, oy = world.rec.opening_m
-    corner = np.array([-ox / 2 + inset_x, -oy / 2 + inset_y, height])
-    P = tilted_plate_pose(corner, FORCE.roll_deg * DEG, FORCE.pitch_deg * DEG, lowest_corner(world.rec),
-                          -FORCE.yaw_bias_deg * DEG)
-    return world.tool(P)
+    return world.tilted(FORCE, inset_x, inset_y, height)
 
 
 def _error(roll_deg: float = 0.0, pitch_deg: float = 0.0, yaw_deg: float = 0.0) -> np.ndarray:
@@ -88,7 +83,6 @@ def test_rail_heading_from_two_parts_of_the_face_squares_the_plate_truly(rail_de
         out = tool.copy()
         for _ in range(3):
             P = world.plate(out)
-            from autoinsert.skills.context import points_below
             low = points_below(P, world.rec, world.rec.rail_m)
             if low.size == 0:
                 return out

@@ -1,6 +1,5 @@
 """SlideToRail and VerifySeated against scripted rails: where the rail is believed to be, when the plate is in."""
 
-import math
 
 import numpy as np
 import pytest
@@ -8,18 +7,12 @@ from arm_doubles import PlateWorld, ScriptedArm, belief, failure_mode, run_skill
 from py_trees.common import Status
 
 from autoinsert.skills import SlideToRail, VerifySeated
-from autoinsert.skills.context import extreme_below, lowest_corner
-from autoinsert.skills.pitch_corner import tilted_plate_pose
+from autoinsert.skills.context import extreme_below
 
 
 def _tilted_on_floor(world: PlateWorld, inset_x: float, inset_y: float) -> np.ndarray:
     """The tool pose with the plate tilted as the exploratory tree tilts it, its corner on the believed floor."""
-    p = tracking_params()
-    ox, oy = world.rec.opening_m
-    corner = np.array([-ox / 2 + inset_x, -oy / 2 + inset_y, 0.0])
-    P = tilted_plate_pose(corner, math.radians(p.roll_deg), math.radians(p.pitch_deg), lowest_corner(world.rec),
-                          -math.radians(p.yaw_bias_deg))
-    return world.tool(P)
+    return world.tilted(tracking_params(), inset_x, inset_y)
 
 
 @pytest.mark.parametrize("axis, offset", [(0, 0.007), (0, -0.004), (1, 0.012)])
