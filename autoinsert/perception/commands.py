@@ -20,24 +20,16 @@ import math
 import sys
 from typing import Any
 
+from ..argtypes import positive_int
+
 __all__ = ["add_calibrate_wrist", "add_bench_contact", "cmd_calibrate_wrist", "cmd_bench_contact"]
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} must be at least 1")
-    return v
 
 
 def add_calibrate_wrist(subparsers: Any) -> argparse.ArgumentParser:
     """``calibrate wrist``: add to the ``calibrate`` command's sub-parsers."""
     p = subparsers.add_parser("wrist", help="calibrate the wrist F/T sensor by hung masses on the testbed (eq. 2-4)")
     p.add_argument("-o", "--output", required=True, help="calibration JSON to write")
-    p.add_argument("--readings", type=_positive_int, default=None,
+    p.add_argument("--readings", type=positive_int, default=None,
                    help="bridge readings averaged per hung-mass sample (default 60)")
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed of the experiment")
     p.add_argument("--no-payload", action="store_true", help="skip the identification of the gripped plate")

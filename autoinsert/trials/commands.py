@@ -10,31 +10,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from typing import Any
 
+from ..argtypes import count, positive_float
+
 __all__ = ["add_report", "add_trials", "cmd_report", "cmd_trials"]
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(v) or v <= 0:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a positive number")
-    return v
-
-
-def _count(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"{text!r} is negative")
-    return v
 
 
 def add_trials(subparsers: Any) -> argparse.ArgumentParser:
@@ -48,7 +29,7 @@ def add_trials(subparsers: Any) -> argparse.ArgumentParser:
         description="Run N seeded insertion trials of TREE with random initial misalignment, storing each as it "
                     "finishes; rerunning the same command resumes (stored trials are skipped).")
     p.add_argument("tree", help="tree name, e.g. exploratory")
-    p.add_argument("--n", type=_count, default=1000, help="trials per sweep point (default 1000)")
+    p.add_argument("--n", type=count, default=1000, help="trials per sweep point (default 1000)")
     p.add_argument("--sim", choices=SIMS, default="kinematic", help="simulator backend (default kinematic)")
     p.add_argument("--clearance-mm", default="1", metavar="MM[,MM...]",
                    help="receptacle clearance per axis [mm]; a comma list sweeps (default 1)")
@@ -61,21 +42,21 @@ def add_trials(subparsers: Any) -> argparse.ArgumentParser:
                    help="tree parameters: a JSON object, or a YAML/JSON file holding one")
     p.add_argument("--sweep", action="append", default=[], metavar="KEY=V1,V2",
                    help="sweep a tree parameter over values (repeatable; points are the product with clearances)")
-    p.add_argument("--seed", type=_count, default=0, help="campaign seed; spawns every trial's seed (default 0)")
-    p.add_argument("--workers", type=_count, default=None,
+    p.add_argument("--seed", type=count, default=0, help="campaign seed; spawns every trial's seed (default 0)")
+    p.add_argument("--workers", type=count, default=None,
                    help="parallel trials for the local pool, or LocalCluster size for dask without --scheduler "
                         "(default: the core count)")
     p.add_argument("--store", default="trials.db", help="SQLite results store (default trials.db)")
     p.add_argument("--executor", choices=EXECUTORS, default="local", help="where trials run (default local)")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:8786",
                    help="Dask scheduler address (--executor dask; without it a LocalCluster is started)")
-    p.add_argument("--connect-timeout", type=_positive_float, default=5.0, metavar="S",
+    p.add_argument("--connect-timeout", type=positive_float, default=5.0, metavar="S",
                    help="seconds to reach the Dask scheduler (default 5)")
     p.add_argument("--trial", default=DEFAULT_TRIAL_FN, metavar="MODULE:FUNC",
                    help=f"trial function, 'package.module:func' or 'file.py:func' (default {DEFAULT_TRIAL_FN})")
     p.add_argument("--retry-errors", action="store_true",
                    help="run again the stored trials whose trial function raised")
-    p.add_argument("--rerun", type=_count, default=None, metavar="INDEX",
+    p.add_argument("--rerun", type=count, default=None, metavar="INDEX",
                    help="run trial INDEX alone in this process (every sweep point) and compare with the store")
     p.add_argument("--no-progress", action="store_true", help="no progress bar or lines")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -92,9 +73,9 @@ def add_report(subparsers: Any) -> argparse.ArgumentParser:
                               description="Write PNG plots and an index.html of the campaigns in a trial store.")
     p.add_argument("store", help="SQLite results store written by `autoinsert trials`")
     p.add_argument("-o", "--output", default="report", help="directory to write (default report/)")
-    p.add_argument("--campaign", type=_count, action="append", default=None, metavar="ID",
+    p.add_argument("--campaign", type=count, action="append", default=None, metavar="ID",
                    help="only this campaign (repeatable; default all)")
-    p.add_argument("--bins", type=_count, default=8, help="bins of misalignment magnitude (default 8)")
+    p.add_argument("--bins", type=count, default=8, help="bins of misalignment magnitude (default 8)")
     p.add_argument("--json", action="store_true", help="print the written files and summaries as JSON")
     p.set_defaults(func=cmd_report)
     return p
