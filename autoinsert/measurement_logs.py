@@ -25,6 +25,7 @@ __all__ = [
     "WrenchLog",
     "POSE_COLUMNS",
     "WRENCH_COLUMNS",
+    "read_csv",
     "read_pose_log",
     "read_wrench_log",
     "write_pose_log",
@@ -77,7 +78,8 @@ class WrenchLog:
         return WrenchLog(self.q_rad[idx], tuple(self.payloads[i] for i in idx), self.wrench[idx], split)
 
 
-def _rows(path: str | Path) -> tuple[list[str], list[list[str]]]:
+def read_csv(path: str | Path) -> tuple[list[str], list[list[str]]]:
+    """The header (stripped) and the non-blank rows of a CSV log; ``LogError`` for an unreadable or empty file."""
     p = Path(path)
     try:
         with p.open(newline="") as fh:
@@ -105,7 +107,7 @@ def log_kind(header: Sequence[str]) -> str | None:
 
 def _parse(path: str | Path, required: Sequence[str], value_cols: Sequence[str], model: NominalModel,
            kind: str, min_rows: int) -> tuple[np.ndarray, tuple[str, ...], np.ndarray, tuple[str, ...] | None]:
-    header, rows = _rows(path)
+    header, rows = read_csv(path)
     found = log_kind(header)
     if found is not None and found != kind:
         raise LogError(f"{path}: this is a {found} log (columns {', '.join(header)}), not a {kind} log")

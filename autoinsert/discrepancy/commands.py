@@ -9,7 +9,6 @@ into exit code 2.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import sys
@@ -62,27 +61,11 @@ def add_discrepancy(subparsers: Any) -> argparse.ArgumentParser:
     return p
 
 
-def _header(path: str) -> list[str]:
-    from ..measurement_logs import LogError
-
-    p = Path(path)
-    try:
-        with p.open(newline="") as fh:
-            row = next(csv.reader(fh), None)
-    except OSError as exc:
-        raise LogError(f"cannot read log {str(p)!r}: {exc.strerror}") from None
-    except (UnicodeDecodeError, csv.Error) as exc:
-        raise LogError(f"{p}: not a CSV text file ({exc})") from None
-    if row is None:
-        raise LogError(f"{p}: the log is empty (no header line)")
-    return [h.strip() for h in row]
-
-
 def load_inputs(log_path: str, model_path: str | None = None, kind: str = "auto"):
     """Validate and load (log, nominal model, overlay, notes) for the workflow; every problem is a ValueError."""
     import yaml
 
-    from ..measurement_logs import LogError, log_kind, read_pose_log, read_wrench_log
+    from ..measurement_logs import LogError, log_kind, read_csv, read_pose_log, read_wrench_log
     from ..robot.model import default_model, load_model
     from .overlay import Overlay, load_overlay
 
@@ -101,7 +84,7 @@ def load_inputs(log_path: str, model_path: str | None = None, kind: str = "auto"
             overlay = load_overlay(model_path, nominal)
     overlay = overlay or Overlay(nominal_model=nominal.name)
 
-    header = _header(log_path)
+    header, _ = read_csv(log_path)
     dup = sorted({h for h in header if header.count(h) > 1 and h})
     if dup:
         raise LogError(f"{log_path}: column{'s' if len(dup) > 1 else ''} {', '.join(dup)} appear{'' if len(dup) > 1 else 's'} twice in the header")
