@@ -28,14 +28,13 @@ from py_trees.common import Status
 
 from .base import ArmSkill, Z
 from .context import extreme_below, extreme_point_below, face_heading, lowest_corner, lowest_z, pivot, points_below
-from .slide_to_rail import BLOCKED_TICKS
+from .slide_to_rail import BACK_OFF_M, BLOCKED_TICKS
 
 __all__ = ["SquareToRail", "RotateIntoPlace"]
 
 STALL_TICKS = 50  # a free-space move that has not progressed for this long is blocked
 LIFT_FIRST_M = 0.008
 RELIEVE_M = 0.00005  # lift off a pressed contact before turning
-RELIEVE_RAIL_M = 0.002  # and, under force-only sensing, back off the rail by this (more than a resolver count)
 FAR_CONTACT_M = 0.10  # a squared edge touches the rail this far along from the corner, at least
 
 
@@ -195,12 +194,12 @@ class SquareToRail(ArmSkill):
                 return self.fail("lost_contact", "no part of the plate is below the rail top to touch it with")
             self.points.append(touch)
             away = self.motion_base()
-            away[0, 3] += RELIEVE_RAIL_M
+            away[0, 3] += BACK_OFF_M
             self.command_plate(away)
             self.stage = "away"
             return Status.RUNNING
         self.travel += p.slide_speed_m_s * self.dt
-        if self.travel > RELIEVE_RAIL_M + p.square_search_m + self._extra_m():
+        if self.travel > BACK_OFF_M + p.square_search_m + self._extra_m():
             return self.fail("lost_contact", f"the x rail was not met at touch {len(self.points) + 1} along it")
         d = self.clear_floor()
         d[0] = -p.slide_speed_m_s * self.dt

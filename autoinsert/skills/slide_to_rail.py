@@ -23,13 +23,14 @@ class SlideToRail(ArmSkill):
     corner instead slides ``slide_hover_m`` above the floor the corner touches
     found, clear of it and of the rails already found: a stiff, lagging,
     resolver-quantized arm pressing a surface while it slides sticks and slips
-    in bursts of a hundred newtons that look like a rail. The rail is found when the plate stops following the
-    slide (or the rail pushes back harder than ``rail_force_n``, beyond the floor's friction, for
-``pushed_ticks``). On success the
-    believed receptacle is shifted so that the rail face is where the tilted
-    plate's outermost part below the rail top now is. No rail within
-    ``max_slide_m``: back to where the slide began and try again with a longer
-    slide, then fail with ``lost_contact``.
+    in bursts of a hundred newtons that look like a rail. The rail is found
+    when the plate stops following the slide, or when the rail pushes back
+    harder than ``rail_force_n`` beyond the floor's friction for
+    ``pushed_ticks``. On success the believed receptacle is shifted so that
+    the rail face is where the tilted plate's outermost part below the rail
+    top now is (and under force-only sensing the set-point backs off it). No
+    rail within ``max_slide_m``: back to where the slide began and try again
+    with a longer slide, then fail with ``lost_contact``.
     """
 
     def __init__(self, axis: int, keep_axes: tuple[int, ...] = (), name: str | None = None) -> None:
