@@ -23,10 +23,10 @@ from .robot.arm import CartesianArm
 from .skills.context import KEYS, NAMESPACE, InsertionParams, backend_params
 from .trees.registry import build_tree
 from .trees.sensing import Sensing
+from .trials.spec import FAILURE_MODES
 
 __all__ = ["InsertionOutcome", "run_insertion", "run_trial", "FAILURE_MODES", "Judge"]
 
-FAILURE_MODES = ("jammed", "wedged", "hung", "force_limit", "timeout", "lost_contact", "fault")
 Judge = Callable[[], SeatCheck]
 TickObserver = Callable[[py_trees.behaviour.Behaviour, Sensing, int], None]
 

@@ -36,6 +36,7 @@ import numpy as np
 from autoinsert.fixture import ReceptacleGeometry, seat_check
 from autoinsert.robot.arm import ArmSample
 from autoinsert.robot.cartesian import SlewLimits
+from autoinsert.robot.compliance import Admittance, Compliance
 from autoinsert.robot.ik import rpy_matrix
 from autoinsert.robot.model import ModelError, default_model
 from autoinsert.robot.urdf import Box
@@ -268,6 +269,9 @@ class KinematicSim:
         self._contacts: list[Contact] = []
         self._contacts_key: list | None = None  # the pose (nested lists) the contacts were found at
         self._contact_arrays = (np.zeros((0, 3)), np.zeros((0, 3)))
+        self.admittance = Admittance(self._plate_in_tool)
+        self._displacement: np.ndarray | None = None  # the admittance's, while a compliance is active
+        self._last_wrench = np.zeros(6)
         self._update_contacts()
 
     # ---------------------------------------------------------------- geometry
@@ -373,6 +377,17 @@ class KinematicSim:
     def hold(self) -> None:
         self._set = self._tool.copy()
         self._goal = self._tool.copy()
+        if self._displacement is not None:  # the goal is undisplaced: the plate stays where it is
+            self._goal = self._tool @ np.linalg.inv(self._displacement)
+
+    def comply(self, compliance: Compliance | None) -> None:
+        """The same admittance as the position layer's (:mod:`autoinsert.robot.compliance`), on this simulator's
+        contact wrench: it displaces the goal the plate is moved towards. None: stiff again, the goal where
+        the displacement had put it."""
+        if self._displacement is not None:
+            self._goal = self._goal @ self._displacement
+        self.admittance.set(compliance)
+        self._displacement = None if compliance is None else np.eye(4)
 
     def at_goal(self) -> bool:
         return bool(np.abs(self._set - self._goal).max() <= 1e-9)
@@ -380,7 +395,11 @@ class KinematicSim:
     def tick(self) -> ArmSample:
         dt = self.period_s
         lim = self.config.slew
-        new_set = _slew(self._set, self._goal, lim.linear_m_s * dt, lim.angular_rad_s * dt)
+        goal = self._goal
+        if self._displacement is not None:
+            self._displacement = self.admittance.step(self._last_wrench, dt)
+            goal = goal @ self._displacement
+        new_set = _slew(self._set, goal, lim.linear_m_s * dt, lim.angular_rad_s * dt)
         moved = new_set[:3, 3].tolist() != self._set[:3, 3].tolist()
         self._set = new_set
         before = self._tool[:3, 3].copy()
@@ -434,6 +453,7 @@ class KinematicSim:
         wrench = self._contact_wrench(self._contacts)
         if self.config.noise:
             wrench = wrench + self._rng.normal(0.0, 1.0, 6) * self._std
+        self._last_wrench = wrench
         return ArmSample(self._tick * self.period_s, self._tick, self._tool.copy(), wrench, self._std.copy())
 
     def _update_contacts(self) -> None:

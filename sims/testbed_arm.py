@@ -17,13 +17,15 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from autoinsert.fixture import ReceptacleGeometry, SeatCheck, seat_check
+from autoinsert.fixture import PlateGeometry, ReceptacleGeometry, SeatCheck, seat_check
 from autoinsert.perception.wrist import GravityCompensator, WristCalibration
 from autoinsert.perception.wrist_experiment import calibrate_wrist, tool_in_sensor
 from autoinsert.robot.arm import ArmSample
 from autoinsert.robot.cartesian import PositionLayer
+from autoinsert.robot.compliance import Admittance, Compliance
 from autoinsert.robot.gec import GECModel
-from autoinsert.robot.ik import solve_ik
+from autoinsert.robot.ik import IKError, solve_ik
+from autoinsert.robot.model import ModelError
 from autoinsert.robot.interface import RobotInterface
 from autoinsert.robot.kinematics import Kinematics
 
@@ -69,6 +71,8 @@ class TestbedArm:
         T = tool_in_sensor()
         self._tool_in_sensor = T
         self._std = np.sqrt(np.diag(calibration.noise_model().covariance(1)))
+        self.admittance = Admittance(PlateGeometry().plate_in_tool())
+        self._last: ArmSample | None = None
 
     def start(self) -> ArmSample:
         state = self.layer.start()
@@ -77,10 +81,17 @@ class TestbedArm:
             state = self.layer.tick()
             bridges.append(state.wrist_bridges_v)
         self.compensator.set_reference(self.calibration.read(np.array(bridges)), state.q_rad)
-        return self._sample(state)
+        self._last = self._sample(state)
+        return self._last
 
     def command(self, target: np.ndarray) -> None:
         self.layer.command(target)
+
+    def comply(self, compliance: Compliance | None) -> None:
+        """Yield to contact as ``compliance`` says from the next tick (None: stiff); the arm stays where the
+        previous mode's offset had put it."""
+        self.layer.absorb_displacement()
+        self.admittance.set(compliance)
 
     def hold(self) -> None:
         self.layer.hold()
@@ -89,7 +100,10 @@ class TestbedArm:
         return self.layer.at_goal()
 
     def tick(self) -> ArmSample:
-        return self._sample(self.layer.tick())
+        if self._last is not None and self.admittance.compliance is not None:
+            self.layer.displacement = self.admittance.step(self._last.wrench_tool, self.period_s)
+        self._last = self._sample(self.layer.tick())
+        return self._last
 
     def _sample(self, state) -> ArmSample:  # type: ignore[no-untyped-def]
         reading = self.calibration.read(state.wrist_bridges_v[None, :])
@@ -98,13 +112,16 @@ class TestbedArm:
         F = R.T @ contact[:3]
         M = R.T @ (contact[3:] - np.cross(p, contact[:3]))  # about the tool origin, tool axes
         return ArmSample(state.t_s, state.tick, self.layer.tool_pose(), np.concatenate([F, M]), self._std,
-                         tuple(state.faults))
+                         tuple(state.faults), self.layer.refusal)
 
 
 def _start_joints(config: TestbedConfig, receptacle: ReceptacleGeometry) -> tuple[float, ...]:
     """True joint angles with the plate at the believed hover pose (set-up, not control)."""
     kin = Kinematics(true_model(config.model, config.errors), payload_for(config.payload, config.model))
-    q = solve_ik(kin, hover_pose(receptacle.nominal()), np.array([0.0, -0.6, 2.0, -1.35, 0.0, 0.0])).q_rad
+    try:
+        q = solve_ik(kin, hover_pose(receptacle.nominal()), np.array([0.0, -0.6, 2.0, -1.35, 0.0, 0.0])).q_rad
+    except IKError as exc:
+        raise ModelError(f"the arm cannot start over this receptacle: {exc}") from None
     return tuple(float(v) for v in q)
 
 

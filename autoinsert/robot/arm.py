@@ -13,6 +13,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from .compliance import Compliance
+
 __all__ = ["ArmSample", "CartesianArm"]
 
 
@@ -24,6 +26,9 @@ class ArmSample:
     - ``wrench_tool``: contact wrench on the plate [Fx Fy Fz Mx My Mz] (N, Nm) in tool
       axes about the tool origin, one reading (not averaged).
     - ``wrench_std``: per-reading standard deviation of each channel (same units).
+    - ``faults``: hardware faults the arm reports this tick.
+    - ``refused``: why the arm stopped short of its goal on the way to it (a pose out of reach: the
+      straight line to an accepted goal crossed a joint limit), or "".
     """
 
     t_s: float
@@ -32,6 +37,7 @@ class ArmSample:
     wrench_tool: np.ndarray
     wrench_std: np.ndarray
     faults: tuple[str, ...] = field(default_factory=tuple)
+    refused: str = ""
 
 
 @runtime_checkable
@@ -49,6 +55,11 @@ class CartesianArm(Protocol):
 
     def hold(self) -> None:
         """Stop where the set-point is now."""
+        ...
+
+    def comply(self, compliance: "Compliance | None") -> None:
+        """From the next tick, yield to contact as ``compliance`` says (None: stiff); leaving a compliant mode
+        keeps the plate where contact had put it (see :mod:`autoinsert.robot.compliance`)."""
         ...
 
     def at_goal(self) -> bool:

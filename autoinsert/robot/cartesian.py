@@ -39,6 +39,7 @@ __all__ = [
 ]
 
 ControllerName = str
+_EYE4 = np.eye(4)
 CONTROLLERS = ("pi", "bsc", "bsc+gec")
 
 
@@ -141,6 +142,8 @@ class PositionLayer:
         self._q_cmd: np.ndarray | None = None
         self._set: np.ndarray | None = None
         self._goal: np.ndarray | None = None
+        self.displacement = np.eye(4)  # tool-frame displacement of the set-point (the admittance's offset)
+        self.refusal = ""  # why the set-point last stopped short of its goal (a pose out of reach), or ""
         self._observers: list[Callable[[RobotState], None]] = []
 
     @property
@@ -188,9 +191,18 @@ class PositionLayer:
     def command(self, target: np.ndarray) -> None:
         self.check_target(target)
         self._goal = np.asarray(target, dtype=float).copy()
+        self.refusal = ""
 
     def hold(self) -> None:
         self._goal = None if self._set is None else self._set.copy()
+
+    def absorb_displacement(self) -> None:
+        """Make the displaced set-point the set-point (and move the goal with it): the arm stays where the
+        displacement put it when the displacement is then cleared (bumpless leaving of a compliant mode)."""
+        if self._set is not None and self._goal is not None and not np.array_equal(self.displacement, _EYE4):
+            self._set = self._set @ self.displacement
+            self._goal = self._goal @ self.displacement
+        self.displacement = np.eye(4)
 
     def at_goal(self, tol_m: float = 1e-6) -> bool:
         """Has the set-point reached the goal (the arm may still be settling)?"""
@@ -199,23 +211,38 @@ class PositionLayer:
                     and np.linalg.norm(pin.log3(self._set[:3, :3].T @ self._goal[:3, :3])) < 1e-6)
 
     def tick(self) -> RobotState:
-        """One control period: advance the set-point, control, write, read."""
+        """One control period: advance the set-point, control, write, read.
+
+        A set-point on the way to an accepted goal can still be out of reach
+        (the straight line to it crosses a joint limit, or the GEC-corrected aim
+        lies just beyond one): the set-point then stays at the last reachable
+        pose, the goal becomes it, and :attr:`refusal` says why, so that what
+        commanded the goal can tell (the tick itself never raises for it).
+        """
         assert self.state is not None and self._set is not None and self._goal is not None, "call start() first"
         dt = self.period_s
-        self._set = slew_step(self._set, self._goal, self.slew.linear_m_s * dt, self.slew.angular_rad_s * dt)
-        assert self._q_cmd is not None
-        if self.gec is not None:
-            # one fixed-point step per tick: the correction converges as the set-point moves slowly
-            aim = self._set.copy()
-            aim[:3, 3] -= self.gec.predict_error(self._q_cmd, self.payload)
-            self._q_cmd = solve_ik(self.kin, aim, self._q_cmd).q_rad
-        else:
-            self._q_cmd = solve_ik(self.kin, self._set, self._q_cmd).q_rad
+        new_set = slew_step(self._set, self._goal, self.slew.linear_m_s * dt, self.slew.angular_rad_s * dt)
+        try:
+            self._q_cmd = self._joints_for_set_point(new_set)
+            self._set = new_set
+        except IKError as exc:
+            self._goal = self._set.copy()
+            self.refusal = f"target pose is out of reach: {exc}"
         self.robot.write(self.controller.step(self.state, self._q_cmd))
         self.state = self.robot.read()
         for obs in self._observers:
             obs(self.state)
         return self.state
+
+    def _joints_for_set_point(self, set_point: np.ndarray) -> np.ndarray:
+        """Resolver targets for ``set_point`` (displaced by :attr:`displacement`), one GEC fixed-point step from
+        the last ones: the correction converges as the set-point moves slowly."""
+        assert self._q_cmd is not None
+        aim = set_point if np.array_equal(self.displacement, _EYE4) else set_point @ self.displacement
+        if self.gec is not None:
+            aim = aim.copy()
+            aim[:3, 3] -= self.gec.predict_error(self._q_cmd, self.payload)
+        return solve_ik(self.kin, aim, self._q_cmd).q_rad
 
     def move(self, target: np.ndarray, settle_s: float = 2.0, timeout_s: float = 60.0) -> RobotState:
         """Blocking convenience for scripts and the CLI: go to ``target``, then dwell ``settle_s``."""

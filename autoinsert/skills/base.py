@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pinocchio as pin
 import py_trees
 from py_trees.common import Access, Status
 
@@ -65,6 +66,7 @@ class ArmSkill(py_trees.behaviour.Behaviour):
         self._plate_in_tool = np.eye(4)
         self._last_step: tuple[np.ndarray, float] | None = None  # (translation, turn about the vertical) last commanded
         self._prev_P: np.ndarray | None = None
+        self._smaller_step_tried = False  # once per attempt: see command_plate
 
     def setup(self, **kwargs: object) -> None:
         arm = kwargs.get("arm")
@@ -208,13 +210,24 @@ class ArmSkill(py_trees.behaviour.Behaviour):
         """Send the arm towards the plate pose ``P_B`` (believed frame).
 
         A pose the arm refuses (outside the workspace or the joint limits) is
-        not an exception here: the arm holds, and the workspace guard fails the tree.
+        not an exception here. Once per attempt the skill tries half the way
+        from its last command instead (a smaller step may stop short of the
+        limit); when that is refused too, or it was already tried, the arm
+        holds and the skill leaves ``unreachable``, so the workspace guard fails the tree.
         """
         refused = self._send(P_B)
-        if refused is not None:
-            self.bb.set(KEYS.WORKSPACE_OK, False)
-            self.bb.set(KEYS.FAILURE, "fault")
-            self.feedback_message = refused
+        if refused is None:
+            return
+        last = _STORAGE.get(_COMMAND_KEY)
+        if not self._smaller_step_tried and last is not None:
+            self._smaller_step_tried = True
+            start = self._belief_inv() @ last @ self._plate_in_tool
+            if self._send(_halfway(start, P_B)) is None:
+                self.feedback_message = f"half a step short of a refused pose ({refused})"
+                return
+        self.bb.set(KEYS.WORKSPACE_OK, False)
+        self.bb.set(KEYS.FAILURE, "unreachable")
+        self.feedback_message = refused
 
     def try_command_plate(self, P_B: np.ndarray) -> bool:
         """Like :meth:`command_plate`, but a pose the arm refuses is only reported (False), for a skill that
@@ -269,5 +282,16 @@ class ArmSkill(py_trees.behaviour.Behaviour):
         self._last_step = None
 
     def terminate(self, new_status: Status) -> None:
+        """Runs when the attempt ends (success, failure or interruption): an interrupted or failed skill stops
+        the arm; the next attempt may again try a smaller step."""
+        self._smaller_step_tried = False
         if new_status in (Status.INVALID, Status.FAILURE) and self.arm is not None:
             self.arm.hold()
+
+
+def _halfway(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """The pose half-way from ``A`` to ``B`` (4x4): the mid-point and half the relative rotation."""
+    out = A.copy()
+    out[:3, 3] = 0.5 * (A[:3, 3] + B[:3, 3])
+    out[:3, :3] = A[:3, :3] @ pin.exp3(0.5 * pin.log3(A[:3, :3].T @ B[:3, :3]))
+    return out

@@ -139,3 +139,8 @@ class Sensing:
             for key, value in zip((KEYS.SAMPLE, KEYS.T_S, KEYS.WRENCH, KEYS.FORCE_N, KEYS.PEAK_FORCE_N,
                                    KEYS.SENSOR_OK), values):
                 setattr(bb, key, value)
+        if sample.refused and self.bb.get(KEYS.WORKSPACE_OK):
+            # the arm stopped short of its goal on the way there (a joint limit): the workspace guard's business
+            self.bb.set(KEYS.WORKSPACE_OK, False)
+            self.bb.set(KEYS.FAILURE, "unreachable")
+            self.bb.set(KEYS.PHASE, sample.refused)

@@ -46,7 +46,8 @@ _ANGLE_UNITS = {"rad": 1.0, "mrad": 1e-3, "deg": math.pi / 180.0}
 #: Simulator backends a trial can run on.
 SIMS: tuple[str, ...] = ("kinematic", "pybullet")
 #: Failure modes a failed trial reports (``TrialResult.failure_mode``).
-FAILURE_MODES: tuple[str, ...] = ("jammed", "wedged", "hung", "force_limit", "timeout", "lost_contact", "fault")
+FAILURE_MODES: tuple[str, ...] = ("jammed", "wedged", "hung", "force_limit", "timeout", "lost_contact", "fault",
+                                  "unreachable")
 #: How a trial's misalignment is drawn from the bounds.
 DISTRIBUTIONS: tuple[str, ...] = ("uniform", "normal")
 

@@ -75,3 +75,19 @@ def test_bsc_gec_needs_a_calibration():
     tb = PybulletTestbed(TestbedConfig(receptacle=None))
     with pytest.raises(ModelError, match="needs a GEC calibration"):
         PositionLayer(tb, "bsc+gec")
+
+
+def test_a_set_point_out_of_reach_mid_motion_holds_and_says_why(layer):
+    """A displaced set-point beyond the reach (what an admittance or a path across a limit can ask) is not an
+    exception from tick(): the layer holds the last reachable set-point, and refusal names the cause."""
+    start_q = layer._q_cmd.copy()
+    far = np.eye(4)
+    far[0, 3] = 3.0  # three metres along the tool's x axis: beyond the 1.94 m reach
+    layer.displacement = far
+    layer.tick()
+    assert layer.refusal.startswith("target pose is out of reach: no joint solution within the limits")
+    np.testing.assert_array_equal(layer._q_cmd, start_q)
+    assert layer.at_goal()  # the goal became the held set-point
+    layer.displacement = np.eye(4)
+    layer.command(layer.tool_pose())
+    assert layer.refusal == ""  # an accepted command clears it

@@ -74,3 +74,53 @@ def test_every_skill_runs_under_the_guards_and_a_timeout(tree):
         assert any(isinstance(c, SimTimeout) and c.name.startswith(s.name) for c in chain), names
         assert "Total time" in names and "Sensors sane" in names and "Within workspace and joint limits" in names
         assert any(nm.startswith("Force < ") for nm in names)
+
+
+class _RefusingArm(StaticArm):
+    """Goes where it is told until tick ``at``, then reports that its set-point stopped short (a joint limit)."""
+
+    def __init__(self, start, at):
+        super().__init__(start, lambda k: np.array([1.0 + 0.01 * k, 0.0, 0.0, 0.0, 0.0, 0.0]))
+        self.at = at
+
+    def _sample(self):
+        s = super()._sample()
+        if self.ticks < self.at:
+            return s
+        from dataclasses import replace
+        return replace(s, refused="target pose is out of reach: joint 4 (j4_wrist_pitch) at its lower limit -90 deg")
+
+
+def test_a_pose_the_arm_stops_short_of_mid_run_fails_the_tree_as_unreachable():
+    rec = ReceptacleGeometry()
+    arm = _RefusingArm(hover_pose(rec.nominal()), at=40)
+    out = run_insertion("exploratory", arm, rec, not_seated, InsertionParams())
+    assert not out.success and out.failure_mode == "unreachable"
+    assert out.as_json()["failure_mode"] == "unreachable"
+    assert 40 <= out.ticks < 300  # it stopped there (and backed off), not at a timeout
+
+
+class _LimitedArm(StaticArm):
+    """Refuses (TargetError) every goal more than ``depth_m`` below where it started."""
+
+    def __init__(self, start, depth_m):
+        super().__init__(start, lambda k: np.array([1.0 + 0.01 * k, 0.0, 0.0, 0.0, 0.0, 0.0]))
+        self.floor_z = start[2, 3] - depth_m
+        self.refusals = 0
+
+    def command(self, target):
+        from autoinsert.robot.cartesian import TargetError
+        if target[2, 3] < self.floor_z:
+            self.refusals += 1
+            raise TargetError("target pose is out of reach: joint 4 (j4_wrist_pitch) at its lower limit -90 deg")
+        super().command(target)
+
+
+def test_a_refused_step_is_tried_half_as_long_once_then_the_tree_fails_unreachable():
+    rec = ReceptacleGeometry()
+    start = hover_pose(rec.nominal())
+    arm = _LimitedArm(start, depth_m=0.02)
+    out = run_insertion("exploratory", arm, rec, not_seated, InsertionParams())
+    assert not out.success and out.failure_mode == "unreachable"
+    assert arm.refusals >= 2  # the full step, then (at the next refusal) no second halving
+    assert arm.pose[2, 3] >= arm.floor_z  # it never went where it was refused
