@@ -233,7 +233,6 @@ class BaseSensorControl:
         self._w_est = np.asarray(g.estimate_weight)
         self._alpha = 1.0 if g.wrench_filter_s <= 0 else 1.0 - math.exp(-period_s / g.wrench_filter_s)
         self._ref_wrench: np.ndarray | None = None
-        self._base_kp, self._base_ki = self._kp, self._ki
         self._last_v = np.zeros(6)
         self.torque_estimate_nm = np.zeros(6)  # last dtau_hat, for logging
         self.torque_desired_nm = np.zeros(6)  # last dtau_des, for logging
@@ -252,17 +251,6 @@ class BaseSensorControl:
         self._wrench_f = w.copy()
         self._outer_i = np.zeros(6)
         self._inner_i = np.clip(self._last_v, -self.gains.inner_integral_limit_v, self.gains.inner_integral_limit_v)
-
-    def soften(self, kp_scale: float, ki_scale: float) -> None:
-        """Scale the outer position loop's gains (1, 1: the designed gains). A compliant mode lowers them, so
-        that a resolver count of error asks a small torque and the integral does not wind up against a surface."""
-        if not (0 < kp_scale <= 1 and 0 <= ki_scale <= 1):
-            raise ModelError(f"BaseSensorControl.soften: expected 0 < kp_scale <= 1 and 0 <= ki_scale <= 1, "
-                             f"got {kp_scale!r}, {ki_scale!r}")
-        self._kp = self._base_kp * kp_scale
-        self._ki = self._base_ki * ki_scale
-        if ki_scale == 0:
-            self._outer_i = np.zeros(6)
 
     def torque_change(self, q_rad: np.ndarray, wrench: np.ndarray) -> np.ndarray:
         """Estimated change of joint torques [Nm] since :meth:`reset` (eq. 3-7 on ``wrench - W_ref``)."""
