@@ -394,9 +394,26 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+#: Options whose value may start with a minus sign (a negative first number): ``--misalign -3,1,0,0,0,0.5``.
+NEGATIVE_VALUED = ("--misalign",)
+
+
+def _join_negative_values(argv: Sequence[str]) -> list[str]:
+    """``--misalign -3,1,...`` as ``--misalign=-3,1,...``: argparse would read ``-3,1,...`` as an option."""
+    out: list[str] = []
+    it = iter(argv)
+    for arg in it:
+        if arg in NEGATIVE_VALUED:
+            value = next(it, None)
+            out.append(arg if value is None else f"{arg}={value}")
+        else:
+            out.append(arg)
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_join_negative_values(sys.argv[1:] if argv is None else argv))
     func: Callable[[argparse.Namespace], int] = args.func
     try:
         return func(args)

@@ -44,3 +44,15 @@ def test_drop_reports_an_outcome(capsys):
     assert out["seated"] == (out["outcome"] == "seated")
     assert out["sim_time_s"] > 5.0 and out["ticks"] == round(out["sim_time_s"] / 0.01)
     assert 0 < out["peak_contact_force_n"] < 5000
+
+
+def test_a_misalignment_may_start_with_a_negative_number(capsys):
+    assert main(["run", "exploratory", "--sim", "kinematic", "--misalign", "-3,1,0,0,0,0.5", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["success"] is True and out["failure_mode"] is None
+
+
+def test_a_misalignment_the_arm_cannot_start_over_is_bad_input(capsys):
+    assert main(["run", "exploratory", "--sim", "kinematic", "--misalign", "-130,0,0,0,0,0", "--json"]) == 2
+    err = capsys.readouterr().err
+    assert "--misalign DX = -130 mm: the arm cannot start that far off" in err
