@@ -41,7 +41,7 @@ import pinocchio as pin
 
 from .model import ModelError
 
-__all__ = ["Compliance", "AdmittanceState", "admittance_step", "offset_in_tool", "STIFF"]
+__all__ = ["Compliance", "AdmittanceState", "Admittance", "admittance_step", "offset_in_tool", "wrench_in_frame", "STIFF"]
 
 STIFF = math.inf
 _AXES = ("x", "y", "z", "roll", "pitch", "yaw")
@@ -199,5 +199,3 @@ class Admittance:
         self.state = admittance_step(self.state, wrench_in_frame(wrench_tool, self._frame), self.compliance, dt_s)
         return offset_in_tool(self.state.offset, self._frame)
 
-
-__all__ += ["wrench_in_frame", "Admittance"]
