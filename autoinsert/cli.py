@@ -12,7 +12,9 @@ import math
 import sys
 from typing import Callable, Sequence
 
+from . import backends
 from .argtypes import finite_float
+from .robot.interface import ArmFault
 
 __all__ = ["main", "UserError"]
 
@@ -68,54 +70,6 @@ def _cmd_robot_urdf(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_drop(args: argparse.Namespace) -> int:
-    from sims.testbed import PybulletTestbed, TestbedConfig
-
-    from .drop_job import run_drop
-    from .fixture import ReceptacleGeometry
-
-    if not (0.0 <= args.clearance_mm <= 50.0):
-        raise UserError(f"--clearance-mm must be between 0 and 50 mm, got {args.clearance_mm:g}")
-    rec = ReceptacleGeometry(clearance_m=args.clearance_mm / 1000.0)
-    with PybulletTestbed(TestbedConfig(receptacle=rec, seed=args.seed)) as tb:
-        tb.configure()
-        tb.activate()
-        outcome = run_drop(tb, rec, tb.truth)
-    d = outcome.as_dict()
-    if args.json:
-        print(json.dumps(d))
-    else:
-        print(f"plate drop under legacy PI position control, {args.clearance_mm:g} mm clearance (pybullet testbed)")
-        print(f"  outcome: {d['outcome']} ({d['detail']})")
-        print(f"  lower face height above floor: {d['lower_face_height_mm']:.2f} mm, plate yaw {d['plate_yaw_mrad']:.2f} mrad")
-        print(f"  peak contact force: {d['peak_contact_force_n']:.0f} N; {d['sim_time_s']:.2f} s simulated in {d['wall_time_s']:.2f} s")
-    return 0
-
-
-def _cmd_theodolite(args: argparse.Namespace) -> int:
-    import numpy as np
-
-    from sims.theodolite import sample_configurations, theodolite_log
-
-    from .measurement_logs import write_pose_log
-
-    names = [n.strip() for n in args.payloads.split(",") if n.strip()]
-    if args.n < 1:
-        raise UserError(f"-n must be at least 1, got {args.n}")
-    from .robot.model import default_model
-
-    for n in names:
-        default_model().payload(n)
-    rng = np.random.default_rng(args.seed)
-    q = sample_configurations(args.n, rng)
-    payloads = [names[i % len(names)] for i in rng.permutation(args.n)]
-    log = theodolite_log(q, payloads, seed=args.seed, targets=args.targets)
-    write_pose_log(args.output, log)
-    print(f"wrote {args.n} simulated theodolite poses ({args.targets} target{'s' if args.targets > 1 else ''} each) "
-          f"to {args.output}", file=sys.stderr)
-    return 0
-
-
 def _cmd_calibrate_gec(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -135,7 +89,7 @@ def _cmd_calibrate_gec(args: argparse.Namespace) -> int:
     gec = fit_gec(log.subset(fit_idx), args.order, holdout=log.subset(hold_idx) if len(hold_idx) else None, model=model)
     gec.save(args.output)
     r = gec.report
-    out = dict(r.__dict__, output=args.output)
+    out = dict(r.__dict__, output=args.output, provenance=gec.provenance.to_json())
     if args.json:
         print(json.dumps(out))
     else:
@@ -147,78 +101,6 @@ def _cmd_calibrate_gec(args: argparse.Namespace) -> int:
                   f"(max {r.max_holdout_after_m * 1e3:.2f} mm)")
         print(f"  {'position and orientation (3 targets per pose)' if r.targets > 1 else 'position only (1 target per pose)'}")
         print(f"  written to {args.output}")
-    return 0
-
-
-def _default_gec(order: int = 2):
-    """Calibrate the default testbed from a simulated 400-pose theodolite log (about a second)."""
-    import numpy as np
-
-    from sims.theodolite import sample_configurations, theodolite_log
-
-    from .robot.gec import fit_gec
-
-    rng = np.random.default_rng(2024)
-    q = sample_configurations(400, rng)
-    payloads = [("empty", "plate", "heavy")[i % 3] for i in range(400)]
-    log = theodolite_log(q, payloads, seed=2024, targets=3)
-    return fit_gec(log.subset(np.arange(350)), order, holdout=log.subset(np.arange(350, 400)))
-
-
-def _cmd_robot_move(args: argparse.Namespace) -> int:
-    import numpy as np
-
-    from sims.testbed import PybulletTestbed, TestbedConfig
-
-    from .robot.cartesian import PositionLayer
-    from .robot.gec import GECModel
-    from .robot.ik import rpy_matrix
-
-    gec = None
-    if args.controller == "bsc+gec":
-        if args.gec:
-            gec = GECModel.load(args.gec)
-        else:
-            print("autoinsert: no --gec calibration given; calibrating on a simulated theodolite log first",
-                  file=sys.stderr)
-            gec = _default_gec()
-    target = np.eye(4)
-    target[:3, :3] = rpy_matrix(*np.radians([args.roll, args.pitch, args.yaw]))
-    target[:3, 3] = [args.x, args.y, args.z]
-    with PybulletTestbed(TestbedConfig(receptacle=None, payload=args.payload, seed=args.seed)) as tb:
-        tb.configure()
-        tb.activate()
-        layer = PositionLayer(tb, args.controller, gec=gec, payload=args.payload)
-        layer.start()
-        layer.check_target(target)  # refuse before any motion
-        state = layer.move(target, settle_s=args.settle_s)
-        true_pos = tb.truth().tool_pose[:3, 3]
-        believed = layer.tool_pose()[:3, 3]
-    out = {
-        "controller": args.controller,
-        "target_m": target[:3, 3].tolist(),
-        "believed_position_m": believed.tolist(),
-        "true_position_m": true_pos.tolist(),
-        "position_error_mm": float(np.linalg.norm(true_pos - target[:3, 3]) * 1e3),
-        "sim_time_s": state.t_s,
-    }
-    if args.json:
-        print(json.dumps(out))
-    else:
-        print(f"{args.controller}: tool at {np.round(true_pos, 4).tolist()} m (true), "
-              f"{out['position_error_mm']:.2f} mm from the target after {state.t_s:.2f} s")
-    return 0
-
-
-def _cmd_bench_accuracy(args: argparse.Namespace) -> int:
-    from sims.accuracy import accuracy_figures
-
-    out = accuracy_figures(quick=args.quick, seed=args.seed)
-    if args.json:
-        print(json.dumps(out))
-    else:
-        for k, v in out.items():
-            print(f"{k:32s} {v}")
     return 0
 
 
@@ -252,7 +134,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .runner import simulate
     from .trees.registry import build_tree, load_params
 
-    params = load_params(args.config, backend=args.sim if args.robot == "sim" else "pybullet")
+    params = load_params(args.config, backend=args.sim if args.robot == "sim" else "vme")
     build_tree(args.tree, params)  # unknown names fail here, listing the known trees
     if not (0.0 <= args.clearance_mm <= 50.0):
         raise UserError(f"--clearance-mm must be between 0 and 50 mm, got {args.clearance_mm:g}")
@@ -260,53 +142,88 @@ def _cmd_run(args: argparse.Namespace) -> int:
     rec = ReceptacleGeometry(clearance_m=args.clearance_mm / 1000.0, misalign=args.misalign)
     from .review.commands import run_trace
 
-    if args.robot == "vme":
-        if not args.link:
-            raise UserError("--robot vme needs --link (tcp://127.0.0.1:7600 for the emulator, vme:///dev/bus/vme for hardware)")
-        out, extra = _run_vme(args, rec, params)
-        result = out.as_json() | extra
-    else:
-        with run_trace(args, rec) as trace:
-            out = simulate(args.tree, args.sim, rec, params, seed=args.seed, observers=trace.observers)
-            trace.outcome = out
-        result = out.as_json()
+    with run_trace(args, rec) as trace:
+        if args.robot == "vme":
+            out, extra = _run_vme(args, rec, params, trace.observers)
+        else:
+            out, extra = simulate(args.tree, args.sim, rec, params, seed=args.seed, observers=trace.observers), {}
+        trace.outcome = out
+    result = out.as_json() | extra
     if args.json:
         print(json.dumps(result))
     else:
         verdict = "inserted" if out.success else f"failed ({out.failure_mode})"
-        print(f"{args.tree} on {args.sim}: {verdict} after {out.sim_time_s:.1f} s simulated, {out.ticks} ticks; "
+        where = args.sim if args.robot == "sim" else f"the VME link {args.link}"
+        print(f"{args.tree} on {where}: {verdict} after {out.sim_time_s:.1f} s, {out.ticks} ticks; "
               f"peak force {out.peak_force_n:.0f} N (limit {out.force_limit_n:.0f} N)")
         print(f"  {out.detail}")
+        if extra.get("fault"):
+            print(f"  fault: {extra['fault']}")
+        if "verified_by" in extra:
+            print(f"  seat verified by: {', '.join(extra['verified_by'])}")
     return 0
 
 
-def _run_vme(args: argparse.Namespace, rec: object, params: object) -> tuple[object, dict[str, object]]:
-    """One insertion through the VME register path (emulator or hardware); the same layer and tree."""
-    from sims.testbed_arm import TestbedArm, default_gec, default_wrist_calibration
+def _load_calibrations(args: argparse.Namespace, kind: str) -> tuple[object, object]:
+    """The ``--wrist`` and ``--gec`` files of a VME run, each refused unless it was identified on this kind of arm."""
+    from .perception.wrist import WristCalibration
+    from .provenance import check_calibration
+    from .robot.gec import GECModel
 
-    from .robot.vme import open_robot
+    missing = [opt for opt, v in (("--wrist FILE", args.wrist), ("--gec FILE", args.gec)) if not v]
+    if missing:
+        raise UserError(f"--robot vme needs the arm's own calibrations: {' and '.join(missing)} missing (identify them "
+                        "with autoinsert calibrate wrist --robot vme --link URL and autoinsert calibrate gec LOG)")
+    wrist = WristCalibration.load(args.wrist)
+    gec = GECModel.load(args.gec)
+    if wrist.payload is None:
+        raise UserError(f"--wrist {args.wrist}: the calibration has no payload model (identify it with the plate in "
+                        "the jaws: calibrate wrist without --no-payload)")
+    check_calibration("wrist", args.wrist, wrist.provenance, kind, allow_sim_calibration=args.allow_sim_calibration)
+    check_calibration("GEC", args.gec, gec.provenance, kind, allow_sim_calibration=args.allow_sim_calibration)
+    return wrist, gec
+
+
+def _ask(question: str) -> bool:
+    """The operator's yes/no answer on the terminal (no terminal: no)."""
+    if not sys.stdin.isatty():
+        raise UserError("the operator's confirmation needs a terminal; pass --no-confirm to rely on the tree's "
+                        "verification alone")
+    return input(f"{question} [y/N] ").strip().lower() in ("y", "yes")
+
+
+def _run_vme(args: argparse.Namespace, rec: object, params: object,
+             observers: tuple[object, ...]) -> tuple[object, dict[str, object]]:
+    """One insertion through the VME register path (emulator or hardware): the same layer and tree, the arm's own
+    calibrations."""
+    from .robot.vme.connect import link_kind
     from .runner import run_insertion
 
-    robot = open_robot(args.link)
-    if args.link.startswith("tcp://"):
-        from sims.vme_emulator import observer_judge
-
-        judge = observer_judge(args.link)
-    else:  # real hardware: a person judges, the tree's own verification is all the program has
-        from .fixture import SeatCheck
-
-        def judge() -> SeatCheck:
-            return SeatCheck(True, 0.0, 0.0, 0.0, "hardware: seated as far as VerifySeated can tell")
-
-    robot.configure()
-    robot.activate()
-    try:
-        arm = TestbedArm(robot, default_wrist_calibration(), default_gec())
-        out = run_insertion(args.tree, arm, rec, judge, params)  # type: ignore[arg-type]
-    finally:
-        robot.shutdown()
-    rep = robot.report()
-    return out, {k: rep[k] for k in ("transfers_per_tick_max", "deadline_misses", "compute_ms_p99")}
+    if not args.link:
+        raise UserError("--robot vme needs --link (tcp://127.0.0.1:7600 for the emulator, vme:///dev/bus/vme for hardware)")
+    kind = link_kind(args.link)
+    if kind == "hardware" and any(args.misalign):
+        raise UserError("--misalign places a simulated receptacle; on hardware the receptacle is where it is")
+    if kind == "hardware" and args.seed:
+        raise UserError("--seed seeds a simulator's noise; the real arm's sensors have their own")
+    wrist, gec = _load_calibrations(args, kind)
+    confirm = None if args.no_confirm or kind == "emulator" else _ask
+    with backends.open_world("vme", rec, seed=args.seed, link=args.link, wrist=wrist, gec=gec,  # type: ignore[arg-type]
+                             confirm=confirm) as world:
+        out = run_insertion(args.tree, world.arm, rec, world.judge, params, observers=observers)  # type: ignore[arg-type]
+        rep = world.arm.robot.report()  # type: ignore[attr-defined]
+    extra: dict[str, object] = {k: rep[k] for k in ("transfers_per_tick_max", "deadline_misses", "compute_ms_p99")}
+    extra["link"] = kind
+    extra["sched"] = rep.get("sched", "lock-step emulator")
+    extra["fault"] = "; ".join(rep["faults"]) + (f": {rep['fault_detail']}" if rep.get("fault_detail") else "") \
+        if rep["faults"] else None
+    extra["verified_by"] = (["the tree's VerifySeated", "the emulator's truth"] if kind == "emulator" else
+                            ["the tree's VerifySeated"] + ([] if args.no_confirm else ["the operator"]))
+    sched = str(extra["sched"])
+    if not sched.startswith(("SCHED_FIFO", "lock-step")):
+        print(f"autoinsert: warning: the control loop ran without real-time scheduling ({sched}); its ticks may "
+              "be late under load (give the process CAP_SYS_NICE or an RLIMIT_RTPRIO)", file=sys.stderr)
+    return out, extra
 
 
 def _cmd_tree_show(args: argparse.Namespace) -> int:
@@ -339,17 +256,6 @@ def build_parser() -> argparse.ArgumentParser:
     urdf.add_argument("-o", "--output", required=True, help="URDF file to write")
     urdf.set_defaults(func=_cmd_robot_urdf)
 
-    move = rsub.add_parser("move", help="move the testbed's tool to a pose with the position layer")
-    for name, unit in (("x", "m"), ("y", "m"), ("z", "m"), ("roll", "deg"), ("pitch", "deg"), ("yaw", "deg")):
-        move.add_argument(name, type=_finite, help=f"target {name} [{unit}]")
-    move.add_argument("--controller", choices=("pi", "bsc", "bsc+gec"), default="bsc+gec")
-    move.add_argument("--gec", default=None, help="GEC calibration JSON (bsc+gec)")
-    move.add_argument("--payload", default="plate", help="payload carried (plate, empty, heavy)")
-    move.add_argument("--settle-s", type=_finite, default=2.0, help="dwell after the set-point arrives [s]")
-    move.add_argument("--seed", type=int, default=0)
-    move.add_argument("--json", action="store_true")
-    move.set_defaults(func=_cmd_robot_move)
-
     cal = sub.add_parser("calibrate", help="identify calibrations from measurements")
     csub = cal.add_subparsers(dest="calibrate_command", required=True)
     gec = csub.add_parser("gec", help="fit the generalized error model to a pose log")
@@ -361,32 +267,16 @@ def build_parser() -> argparse.ArgumentParser:
     gec.add_argument("--json", action="store_true")
     gec.set_defaults(func=_cmd_calibrate_gec)
 
-    theo = sub.add_parser("theodolite", help="write a simulated theodolite pose log of the testbed arm")
-    theo.add_argument("-n", type=int, default=400, help="number of poses")
-    theo.add_argument("--payloads", default="empty,plate,heavy", help="comma-separated payload names")
-    theo.add_argument("--seed", type=int, default=0)
-    theo.add_argument("--targets", type=int, choices=(1, 3), default=3,
-                      help="points sighted per pose: 1 (tool point, position only) or 3 (position and orientation)")
-    theo.add_argument("-o", "--output", required=True, help="pose log CSV to write")
-    theo.set_defaults(func=_cmd_theodolite)
-
     bench = sub.add_parser("bench", help="measure the figures of docs/benchmarks.md")
     bsub = bench.add_subparsers(dest="bench_command", required=True)
-    acc = bsub.add_parser("accuracy", help="repeatability, absolute accuracy and the plane test (thesis chapter 3)")
-    acc.add_argument("--quick", action="store_true", help="a smaller version, under a minute")
-    acc.add_argument("--seed", type=int, default=1)
-    acc.add_argument("--json", action="store_true")
-    acc.set_defaults(func=_cmd_bench_accuracy)
-
-    from .perception.commands import add_bench_contact, add_calibrate_wrist
+    from .perception.commands import add_calibrate_wrist
 
     add_calibrate_wrist(csub)
-    add_bench_contact(bsub)
 
     run = sub.add_parser("run", help="run one insertion on a simulator")
     run.add_argument("tree", help="tree name (exploratory, direct, compliant) or a BehaviorTree.CPP v4 XML file (Groot2)")
-    run.add_argument("--sim", choices=("kinematic", "pybullet", "pybullet16"), default="kinematic",
-                     help="simulator backend (pybullet16: the testbed with 16-bit resolvers)")
+    run.add_argument("--sim", choices=backends.sim_names(), default="kinematic",
+                     help="simulated backend (pybullet16: the testbed with 16-bit resolvers)")
     run.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
     run.add_argument("--clearance-mm", type=_finite, default=1.0, help="total clearance per axis [mm]")
     run.add_argument("--misalign", type=_misalign, default=(0.0,) * 6, metavar="DX,DY,DZ,DROLL,DPITCH,DYAW",
@@ -394,6 +284,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--config", default=None, help="tree parameters (YAML)")
     run.add_argument("--robot", choices=("sim", "vme"), default="sim", help="a simulator, or the VME hardware link")
     run.add_argument("--link", default=None, help="VME link URL with --robot vme (tcp://127.0.0.1:7600: the emulator)")
+    run.add_argument("--wrist", default=None, help="with --robot vme: the arm's wrist calibration (calibrate wrist)")
+    run.add_argument("--gec", default=None, help="with --robot vme: the arm's GEC calibration (calibrate gec)")
+    run.add_argument("--allow-sim-calibration", action="store_true",
+                     help="emulator links only: accept calibrations identified on the simulator")
+    run.add_argument("--no-confirm", action="store_true",
+                     help="hardware: rely on the tree's verification, do not ask the operator to confirm the seat")
     run.add_argument("--json", action="store_true")
     run.set_defaults(func=_cmd_run)
 
@@ -403,7 +299,8 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("tree", help="tree name or a BehaviorTree.CPP v4 XML file (Groot2)")
     show.add_argument("--config", default=None)
     show.set_defaults(func=_cmd_tree_show)
-    from .review.commands import add_run_trace, add_trace, add_tree_show_formats
+    from .review.commands import (add_run_trace, add_trace, add_tree_show_formats, add_trials_trace,
+                                  trace_campaign_failures)
 
     add_tree_show_formats(show)  # --format unicode|ascii|dot|svg|png|btcpp-xml, -o FILE
     add_trace(sub)  # trace view / export / check
@@ -411,21 +308,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .robot.vme.commands import add_hw
 
-    add_hw(sub)
+    hsub = add_hw(sub)
 
     from .discrepancy.commands import add_discrepancy
     from .trials.commands import add_report, add_trials
 
     add_discrepancy(sub)
 
-    add_trials(sub)
+    trials = add_trials(sub)
+    add_trials_trace(trials)  # --trace-failures DIR: review re-runs the failed trials with a trace each
+    trials.set_defaults(after_campaign=trace_campaign_failures)
     add_report(sub)
+    backends.add_backend_commands({"root": sub, "robot": rsub, "calibrate": csub, "bench": bsub, "hw": hsub})
 
-    drop = sub.add_parser("drop", help="lower the plate into the receptacle under position control (pybullet)")
-    drop.add_argument("--clearance-mm", type=_finite, default=1.0, help="total clearance per axis [mm]")
-    drop.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
-    drop.add_argument("--json", action="store_true", help="print JSON")
-    drop.set_defaults(func=_cmd_drop)
     return p
 
 
@@ -459,6 +354,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         # Validation errors of models and configs name the field and the value.
         print(f"autoinsert: error: {exc}", file=sys.stderr)
         return 2
+    except ArmFault as exc:
+        print(f"autoinsert: stopped: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("autoinsert: interrupted", file=sys.stderr)
         return 130

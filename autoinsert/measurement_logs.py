@@ -33,6 +33,7 @@ __all__ = [
     "write_pose_log",
     "write_wrench_log",
     "log_kind",
+    "LOG_SOURCES",
 ]
 
 Q_COLUMNS = ("q1", "q2", "q3", "q4", "q5", "q6")
@@ -55,6 +56,13 @@ class PoseLog:
     ``targets_m`` (N,2,3), when the theodolites also sighted targets 2 and 3
     (at :data:`TARGET_OFFSETS_M` in the tool frame): their measured positions,
     which make the tool's orientation observable. None: a position-only log.
+
+    ``source`` (the optional ``source`` column, one value for the whole log):
+    where the measurements were taken, ``testbed`` (the simulated theodolite),
+    ``emulator`` or ``hardware`` (``autoinsert hw theodolite`` through a VME
+    link); None for a log that does not say (a calibration fitted to it is
+    ``measured``, see :mod:`autoinsert.provenance`). ``detail``: the file it
+    was read from.
     """
 
     q_rad: np.ndarray
@@ -62,6 +70,8 @@ class PoseLog:
     xyz_m: np.ndarray
     split: tuple[str, ...] | None = None  # the optional ``set`` column: "fit" / "holdout"
     targets_m: np.ndarray | None = None
+    source: str | None = None
+    detail: str = ""
 
     def __len__(self) -> int:
         return len(self.payloads)
@@ -70,7 +80,8 @@ class PoseLog:
         idx = np.asarray(idx)
         split = tuple(self.split[i] for i in idx) if self.split else None
         targets = None if self.targets_m is None else self.targets_m[idx]
-        return PoseLog(self.q_rad[idx], tuple(self.payloads[i] for i in idx), self.xyz_m[idx], split, targets)
+        return PoseLog(self.q_rad[idx], tuple(self.payloads[i] for i in idx), self.xyz_m[idx], split, targets,
+                       self.source, self.detail)
 
 
 @dataclass(frozen=True)
@@ -176,7 +187,26 @@ def read_pose_log(path: str | Path, model: NominalModel, *, min_rows: int = 1) -
     """Read and validate a pose log; extra columns are ignored except ``set``."""
     q, payloads, vals, split = _parse(path, POSE_COLUMNS, ("x", "y", "z"), model, "pose", min_rows)
     targets = vals[:, 3:].reshape(-1, 2, 3) if vals.shape[1] > 3 else None
-    return PoseLog(q, payloads, vals[:, :3].copy(), split, targets)
+    return PoseLog(q, payloads, vals[:, :3].copy(), split, targets, _source(path), str(path))
+
+
+#: values of the pose log's optional ``source`` column
+LOG_SOURCES = ("testbed", "emulator", "hardware")
+
+
+def _source(path: str | Path) -> str | None:
+    """The log's ``source`` column: one of :data:`LOG_SOURCES`, the same on every row (None without the column)."""
+    header, rows = read_csv(path)
+    if "source" not in header:
+        return None
+    i = header.index("source")
+    found = {row[i].strip() for row in rows if len(row) > i}
+    bad = sorted(found - set(LOG_SOURCES))
+    if bad:
+        raise LogError(f"{path}: column source must be one of {', '.join(LOG_SOURCES)}, got {bad[0]!r}")
+    if len(found) > 1:
+        raise LogError(f"{path}: column source must be the same on every row, got {', '.join(sorted(found))}")
+    return found.pop() if found else None
 
 
 def read_wrench_log(path: str | Path, model: NominalModel, *, min_rows: int = 1) -> WrenchLog:
@@ -195,11 +225,13 @@ def _write(path: str | Path, header: Sequence[str], rows: Iterable[Sequence[obje
 
 def write_pose_log(path: str | Path, log: PoseLog) -> None:
     targets = log.targets_m
-    header = list(POSE_COLUMNS) + (list(TARGET_COLUMNS) if targets is not None else []) + (["set"] if log.split else [])
+    header = (list(POSE_COLUMNS) + (list(TARGET_COLUMNS) if targets is not None else []) + (["set"] if log.split else [])
+              + (["source"] if log.source else []))
     rows = (
         [*map(float, log.q_rad[i]), log.payloads[i], *map(float, log.xyz_m[i])]
         + ([*map(float, targets[i].ravel())] if targets is not None else [])
         + ([log.split[i]] if log.split else [])
+        + ([log.source] if log.source else [])
         for i in range(len(log))
     )
     _write(path, header, rows)

@@ -4,7 +4,7 @@
 receptacle as the planner is told it is, and a ``judge`` that says whether
 the plate is truly seated (simulation truth; on hardware a person). The tree
 never sees the judge. :func:`run_trial` builds a simulated world for one
-campaign trial (kinematic or pybullet) and runs it.
+campaign trial on a simulated backend (:mod:`autoinsert.backends`) and runs it.
 """
 
 from __future__ import annotations
@@ -18,9 +18,10 @@ import numpy as np
 import py_trees
 from py_trees.common import Status
 
+from . import backends
 from .fixture import ReceptacleGeometry, SeatCheck
 from .robot.arm import CartesianArm
-from .skills.context import KEYS, NAMESPACE, InsertionParams, backend_params
+from .skills.context import KEYS, NAMESPACE, InsertionParams
 from .trees.registry import build_tree
 from .trees.sensing import Sensing
 from .trials.spec import FAILURE_MODES
@@ -122,7 +123,7 @@ def run_insertion(
 
 def _params_from_json(config_json: str, sim: str | None = None) -> InsertionParams:
     """The trial's tree parameters: its config over the defaults of backend ``sim``."""
-    return backend_params(sim, json.loads(config_json) or None)
+    return backends.tree_params(sim, json.loads(config_json) or None)
 
 
 def run_trial(spec: "TrialSpecLike") -> "TrialResultLike":  # type: ignore[name-defined]  # noqa: F821
@@ -146,30 +147,21 @@ def run_trial(spec: "TrialSpecLike") -> "TrialResultLike":  # type: ignore[name-
 
 def simulate(tree: str, sim: str, receptacle: ReceptacleGeometry, params: InsertionParams | None = None, *,
              seed: int = 0, observers: tuple[TickObserver, ...] = ()) -> InsertionOutcome:
-    """Build the ``sim`` backend around the true ``receptacle`` and run ``tree`` on it.
+    """Open the simulated backend ``sim`` (:mod:`autoinsert.backends`) around the true ``receptacle`` and run
+    ``tree`` on it.
 
-    ``params`` None: that backend's defaults (:func:`autoinsert.skills.context.backend_params`).
+    ``params`` None: that backend's defaults (:func:`autoinsert.backends.tree_params`).
     """
+    backend = backends.spec(sim)
+    if not backend.simulated:
+        raise backends.BackendError(f"{sim!r} is not a simulator; simulators: {', '.join(backends.sim_names())}")
     if params is None:
-        params = backend_params(sim)
-    if sim == "kinematic":
-        from sims.kinematic import KinematicConfig, KinematicSim
-        from .fixture import seat_check
-
-        ksim = KinematicSim(KinematicConfig(receptacle=receptacle, seed=seed))
-        for obs in observers:  # trace recorders may record the true plate pose (evaluation only)
-            getattr(obs, "bind_truth", lambda truth: None)(ksim.plate_pose_in_receptacle)
-        return run_insertion(tree, ksim, receptacle, lambda: seat_check(ksim.plate_pose_in_receptacle(), receptacle),
-                             params, observers=observers)
-    if sim in ("pybullet", "pybullet16"):
-        from sims.testbed_arm import testbed_arm
-
-        with testbed_arm(receptacle, seed=seed, resolver_bits=16 if sim == "pybullet16" else 12) as (arm, judge):
-            return run_insertion(tree, arm, receptacle, judge, params, observers=observers)
-    from .robot.model import ModelError
-
-    raise ModelError(f"unknown simulator {sim!r}; known: kinematic, pybullet, pybullet16")
+        params = backends.tree_params(sim)
+    with backends.open_world(sim, receptacle, seed=seed) as world:
+        if world.truth is not None:
+            for obs in observers:  # trace recorders may record the true plate pose (evaluation only)
+                getattr(obs, "bind_truth", lambda truth: None)(world.truth)
+        return run_insertion(tree, world.arm, receptacle, world.judge, params, observers=observers)
 
 
 __all__ += ["simulate"]
-

@@ -25,6 +25,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from autoinsert import backends
 from autoinsert.trials.campaign import DEFAULT_MISALIGN, DEFAULT_TRIAL_FN, CampaignConfig, run_campaign
 from autoinsert.trials.executors import default_workers
 from autoinsert.trials.spec import Misalignment, parse_clearances
@@ -59,7 +60,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trial", default=DEFAULT_TRIAL_FN, help=f"trial function (default {DEFAULT_TRIAL_FN})")
     ap.add_argument("--tree", default="exploratory")
-    ap.add_argument("--sim", choices=("kinematic", "pybullet", "pybullet16"), default="kinematic")
+    ap.add_argument("--sim", choices=backends.sim_names(), default="kinematic")
     ap.add_argument("--n", type=int, default=200, help="trials per engine (default 200)")
     ap.add_argument("--clearance-mm", default="1")
     ap.add_argument("--misalign", default=DEFAULT_MISALIGN)

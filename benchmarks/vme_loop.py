@@ -70,7 +70,7 @@ class ContactStage:
         from autoinsert.fixture import ReceptacleGeometry
         from autoinsert.perception.contact import ContactEstimator, plate_in_sensor
         from autoinsert.perception.wrist import GravityCompensator, WristReading, combination_vector
-        from autoinsert.perception.wrist_experiment import calibrate_wrist
+        from sims.wrist_experiment import calibrate_wrist
         from autoinsert.robot.kinematics import Kinematics
 
         self.cal = calibrate_wrist(seed=seed)

@@ -28,11 +28,14 @@ tracking); the misalignment is what the planner does not know.
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 from dataclasses import dataclass, field
+from typing import Iterator
 
 import fcl
 import numpy as np
 
+from autoinsert.backends import World
 from autoinsert.fixture import ReceptacleGeometry, seat_check
 from autoinsert.robot.arm import ArmSample
 from autoinsert.robot.cartesian import SlewLimits
@@ -369,7 +372,7 @@ class KinematicSim:
     def command(self, target: np.ndarray) -> None:
         T = np.asarray(target, dtype=float)
         if T.shape != (4, 4) or not np.isfinite(T).all():
-            from autoinsert.robot.cartesian import TargetError
+            from autoinsert.robot.arm import TargetError
 
             raise TargetError("target pose must be a finite 4x4 matrix")
         self._goal = T.copy()
@@ -572,3 +575,14 @@ def _interp_many(a: np.ndarray, b: np.ndarray, w: np.ndarray, s: np.ndarray) -> 
 
 
 __all__ += ["hover_pose"]
+
+
+@contextmanager
+def open_world(receptacle: ReceptacleGeometry, *, seed: int = 0) -> Iterator[World]:
+    """The kinematic backend's world (registered as ``kinematic``): the simulator around the true ``receptacle``,
+    judged and observed by its own truth."""
+    ksim = KinematicSim(KinematicConfig(receptacle=receptacle, seed=seed))
+    yield World(ksim, lambda: seat_check(ksim.plate_pose_in_receptacle(), receptacle), ksim.plate_pose_in_receptacle)
+
+
+__all__ += ["open_world"]

@@ -19,20 +19,11 @@ import numpy as np
 
 from autoinsert.measurement_logs import TARGET_OFFSETS_M, PoseLog
 from autoinsert.robot.model import NominalModel, default_model
+from autoinsert.robot.theodolite import MEASUREMENT_RANGE_DEG, sample_configurations
 
 from .testbed import PybulletTestbed, TestbedConfig
 
 __all__ = ["MEASUREMENT_RANGE_DEG", "sample_configurations", "theodolite_log"]
-
-# Joint ranges of the measured poses: the arm's working region in front of the base.
-MEASUREMENT_RANGE_DEG = ((-60, 60), (-60, 20), (40, 130), (-85, 60), (-60, 60), (-90, 90))
-
-
-def sample_configurations(n: int, rng: np.random.Generator) -> np.ndarray:
-    """``n`` joint configurations [rad] drawn uniformly within :data:`MEASUREMENT_RANGE_DEG`."""
-    lo, hi = np.radians(np.array(MEASUREMENT_RANGE_DEG)).T
-    return rng.uniform(lo, hi, size=(n, 6))
-
 
 def theodolite_log(
     q_true_rad: np.ndarray,
@@ -68,6 +59,6 @@ def theodolite_log(
                 extra[i] = T[:3, 3] + offsets @ T[:3, :3].T
     xyz += rng.normal(0.0, sigma, xyz.shape)
     if targets == 1:
-        return PoseLog(q_read, tuple(payloads), xyz)
+        return PoseLog(q_read, tuple(payloads), xyz, source="testbed")
     extra += rng.normal(0.0, sigma, extra.shape)
-    return PoseLog(q_read, tuple(payloads), xyz, targets_m=extra)
+    return PoseLog(q_read, tuple(payloads), xyz, targets_m=extra, source="testbed")

@@ -57,7 +57,7 @@ import sys
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
@@ -82,6 +82,7 @@ from autoinsert.robot.vme.tcp import (
     OP_HELLO,
     OP_READ,
     OP_SYNC,
+    OP_STAGE,
     OP_TRUTH,
     OP_WRITE,
     PROTOCOL_VERSION,
@@ -100,12 +101,12 @@ __all__ = [
     "VmeEmulator",
     "EmulatorServer",
     "running_emulator",
-    "observer_judge",
     "is_loopback",
     "main",
 ]
 
 CLOCKS = ("lockstep", "realtime")
+THEODOLITE_SIGMA_M = 0.29e-3  # per axis (docs/measurement_logs.md)
 
 
 @dataclass(frozen=True)
@@ -158,6 +159,7 @@ class VmeEmulator:
         if self.testbed.lifecycle.value == "inactive":
             self.testbed.activate()
         self.faults = FaultInjection()
+        self._sight_rng = np.random.default_rng(cfg.testbed.seed + 7919)
         self.lock = threading.RLock()
         self._tb_lock = threading.Lock()
         self._step = self.testbed.model.resolver_step_rad
@@ -422,6 +424,86 @@ class VmeEmulator:
             out["seat_check"] = seat_check(tr.plate_pose_in_receptacle, rec).__dict__
         return out
 
+    # ---------------------------------------------------------------- staging (observers only)
+    def stage(self, command: dict[str, Any]) -> dict[str, Any]:
+        """What a person does to the real rig, done to the emulated one (observer role only):
+
+        - ``{"op": "place", "clearance_m": c, "misalign": [dx dy dz droll dpitch dyaw], "seed": n}``: set the
+          receptacle up with that clearance and misalignment (m, rad) and start the arm over where the planner
+          is told it is (the plate in the jaws, fresh sensor noise from ``seed``);
+        - ``{"op": "hang", "mass_kg": m, "point_tool_m": [x y z]}``: hang a mass from the jaws (0: nothing in
+          them); ``{"op": "grip", "payload": name}``: the named payload in the jaws;
+        - ``{"op": "sight", "targets": 1 or 3}``: the theodolites sight the tool point (and targets 2 and 3),
+          base frame, with their noise (0.29 mm per axis).
+
+        The arm keeps its true joint angles across ``hang`` and ``grip``. Raises ValueError with a sentence
+        for a bad command.
+        """
+        op = command.get("op")
+        if op == "sight":
+            return self._sight(command)
+        if op == "place":
+            return self._place(command)
+        if op in ("hang", "grip"):
+            return self._rebuild_payload(command)
+        raise ValueError(f"unknown staging op {op!r}; known: place, hang, grip, sight")
+
+    def _rebuild(self, config: TestbedConfig) -> None:
+        with self.lock, self._tb_lock:
+            was_active = self.testbed.lifecycle.value == "active"
+            self.testbed.shutdown()
+            self.testbed = PybulletTestbed(config)
+            self.testbed.configure()
+            if was_active:
+                self.testbed.activate()
+            self.config = replace(self.config, testbed=config)
+            self._apply_outputs()
+            self._ingest(self.testbed.read())
+
+    def _place(self, command: dict[str, Any]) -> dict[str, Any]:
+        from autoinsert.fixture import ReceptacleGeometry
+
+        from .testbed_arm import start_joints
+
+        misalign = tuple(float(v) for v in command.get("misalign", (0.0,) * 6))
+        rec = ReceptacleGeometry(clearance_m=float(command.get("clearance_m", 0.001)), misalign=misalign)  # type: ignore[arg-type]
+        base = replace(self.config.testbed, receptacle=rec, payload="plate", seed=int(command.get("seed", 0)), q0_rad=None)
+        self._rebuild(replace(base, q0_rad=start_joints(base, rec)))
+        return {"placed": True}
+
+    def _rebuild_payload(self, command: dict[str, Any]) -> dict[str, Any]:
+        from autoinsert.robot.urdf import PayloadBody
+
+        if command["op"] == "grip":
+            payload: Any = str(command.get("payload", "plate"))
+        else:
+            m = float(command.get("mass_kg", 0.0))
+            point = tuple(float(v) for v in command.get("point_tool_m", (0.0, 0.0, 0.0)))
+            if not (math.isfinite(m) and m >= 0) or len(point) != 3:
+                raise ValueError(f"hang: expected a mass >= 0 kg and a point [x y z], got {command!r}")
+            if m == 0:
+                payload = "empty"  # no body at all: a massless link would make the physics unstable
+            else:
+                inertia = tuple(map(tuple, (np.eye(3) * m * 1e-3).tolist()))
+                payload = PayloadBody(f"hung_{m:g}kg", m, point, inertia)  # type: ignore[arg-type]
+        with self._tb_lock:
+            q = tuple(float(v) for v in self.testbed.truth().q_rad)
+        self._rebuild(replace(self.config.testbed, payload=payload, q0_rad=q))
+        return {"payload": payload if isinstance(payload, str) else payload.name}
+
+    def _sight(self, command: dict[str, Any]) -> dict[str, Any]:
+        from autoinsert.measurement_logs import TARGET_OFFSETS_M
+
+        n = int(command.get("targets", 3))
+        if n not in (1, 3):
+            raise ValueError(f"sight: targets must be 1 or 3, got {n!r}")
+        with self._tb_lock:
+            T = self.testbed.truth().tool_pose
+        offsets = [(0.0, 0.0, 0.0), *TARGET_OFFSETS_M][:n]
+        pts = [T[:3, :3] @ np.asarray(o) + T[:3, 3] for o in offsets]
+        noisy = [p + self._sight_rng.normal(0.0, THEODOLITE_SIGMA_M, 3) for p in pts]
+        return {"points_m": [p.tolist() for p in noisy]}
+
     def close(self) -> None:
         with self._tb_lock:
             self.testbed.shutdown()
@@ -551,6 +633,23 @@ class EmulatorServer:
                 k = 0
             self.emulator.realtime_step()
 
+    def _stage_reply(self, role: int | None, body: bytes) -> bytes:
+        """The reply frame and JSON answer of one STAGE request (observers only; ``place`` only with no
+        controller connected)."""
+        try:
+            if role != ROLE_OBSERVER:
+                raise PermissionError("staging is for observers only")
+            command = json.loads(body.decode())
+            if not isinstance(command, dict):
+                raise ValueError("a staging command is a JSON object")
+            if command.get("op") == "place" and self.controller_connected:
+                raise PermissionError("the receptacle is placed before the controller connects")
+            answer, status = self.emulator.stage(command), Status.OK
+        except (ValueError, KeyError, TypeError, PermissionError) as exc:
+            answer, status = {"error": str(exc)}, Status.REFUSED
+        payload = json.dumps(answer).encode()
+        return REPLY.pack(status, 0, len(payload)) + payload
+
     def _serve_connection(self, conn: socket.socket) -> None:
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         conn.settimeout(0.5)
@@ -567,10 +666,18 @@ class EmulatorServer:
                 if not data:
                     break
                 buf += data
-                n = len(buf) // REQUEST.size
+                pos = 0
                 out = bytearray()
-                for i in range(n):
-                    op, asp, value, addr = REQUEST.unpack_from(buf, i * REQUEST.size)
+                while len(buf) - pos >= REQUEST.size:
+                    op, asp, value, addr = REQUEST.unpack_from(buf, pos)
+                    if op == OP_STAGE:  # a JSON body of ``value`` bytes follows the frame
+                        if len(buf) - pos < REQUEST.size + value:
+                            break
+                        body = bytes(buf[pos + REQUEST.size:pos + REQUEST.size + value])
+                        pos += REQUEST.size + value
+                        out += self._stage_reply(role, body)
+                        continue
+                    pos += REQUEST.size
                     if role is None:
                         if op != OP_HELLO or addr != MAGIC or value != PROTOCOL_VERSION or asp not in (ROLE_CONTROLLER, ROLE_OBSERVER):
                             out += REPLY.pack(Status.PROTOCOL, 0, 0)
@@ -604,7 +711,7 @@ class EmulatorServer:
                         break
                     else:
                         out += REPLY.pack(Status.REFUSED, 0, 0)
-                del buf[: n * REQUEST.size]
+                del buf[:pos]
                 if out:
                     conn.sendall(out)
         except OSError:
@@ -638,23 +745,6 @@ def running_emulator(config: EmulatorConfig | None = None, *, port: int = 0, tes
         em.close()
 
 
-def observer_judge(url: str) -> Callable[[], Any]:
-    """A runner ``judge`` that asks the emulator at ``url`` (observer role) whether the plate is seated."""
-    from autoinsert.fixture import SeatCheck
-    from autoinsert.robot.vme.tcp import parse_tcp_url
-
-    host, port = parse_tcp_url(url)
-
-    def judge() -> SeatCheck:
-        with TcpLink(host, port, role=ROLE_OBSERVER) as link:
-            sc = link.truth()["seat_check"]
-        if sc is None:
-            return SeatCheck(False, math.inf, math.inf, 0.0, "the emulator has no receptacle or no plate")
-        return SeatCheck(**sc)
-
-    return judge
-
-
 # ---------------------------------------------------------------------------------------- CLI
 def build_emulator(args: argparse.Namespace) -> VmeEmulator:
     """The emulator a ``hw emulate`` command line asks for (ValueError with a sentence on bad values)."""
@@ -668,15 +758,10 @@ def build_emulator(args: argparse.Namespace) -> VmeEmulator:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--port", type=int, default=7600, help="TCP port (0: any free port, printed on start)")
-    p.add_argument("--host", default="127.0.0.1", help="listen address (loopback unless --allow-remote)")
-    p.add_argument("--allow-remote", action="store_true", help="allow a non-loopback --host")
-    p.add_argument("--clock", choices=CLOCKS, default="lockstep",
-                   help="lockstep: the world steps on the controller's SYNC; realtime: every 10 ms of wall time")
-    p.add_argument("--clearance-mm", type=float, default=1.0, help="receptacle clearance per axis [mm]")
-    p.add_argument("--payload", default="plate", help="payload in the jaws (plate, empty, heavy)")
-    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
-    p.add_argument("--once", action="store_true", help="exit when the first controller disconnects")
+    """The options of ``hw emulate`` (one definition: :func:`sims.commands.add_emulator_arguments`)."""
+    from .commands import add_emulator_arguments
+
+    add_emulator_arguments(p)
 
 
 def serve(args: argparse.Namespace) -> int:

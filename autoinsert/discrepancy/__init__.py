@@ -4,7 +4,7 @@
 (:mod:`.commands`) runs :func:`analyze` (:mod:`.workflow`) on a pose or wrench
 log of docs/measurement_logs.md and writes the report, the figures
 (:mod:`.plots`) and the model overlay (:mod:`.overlay`) that the robot model
-and the pybullet testbed load.
+and the pybullet testbed load (``sims.overlay``).
 """
 
 from .overlay import (
@@ -14,10 +14,8 @@ from .overlay import (
     apply_to_model,
     load_overlay,
     overlay_payload_body,
-    overlay_to_arm_errors,
     reading_corrections,
     save_overlay,
-    testbed_config,
     wrist_sensor_errors,
 )
 from .workflow import Result, analyze
@@ -31,9 +29,7 @@ __all__ = [
     "apply_to_model",
     "load_overlay",
     "overlay_payload_body",
-    "overlay_to_arm_errors",
     "reading_corrections",
     "save_overlay",
-    "testbed_config",
     "wrist_sensor_errors",
 ]

@@ -24,7 +24,7 @@ __all__ = ["add_discrepancy", "run_discrepancy", "DiscrepancyError", "MIN_ROWS",
 MIN_ROWS = 30
 _POSE = ("q1", "q2", "q3", "q4", "q5", "q6", "payload", "x", "y", "z")
 _WRENCH = ("q1", "q2", "q3", "q4", "q5", "q6", "payload", "fx", "fy", "fz", "tx", "ty", "tz")
-_UNDERSTOOD = set(_POSE) | set(_WRENCH) | {"set", "t"}
+_UNDERSTOOD = set(_POSE) | set(_WRENCH) | {"set", "t", "source"}
 
 
 
@@ -122,7 +122,7 @@ def load_inputs(log_path: str, model_path: str | None = None, kind: str = "auto"
     if want == "wrench" and all(nominal.payload(p).mass_kg == 0 for p in log.payloads) and np.allclose(log.wrench, 0, atol=0):
         raise LogError(f"{log_path}: every row is an unloaded payload with an all-zero wrench; there is nothing to compare")
     notes = []
-    ignored = [h for h in header if h not in required and h != "set"]
+    ignored = [h for h in header if h not in required and h not in ("set", "source")]  # source: metadata
     if ignored:
         notes.append(f"ignored column{'s' if len(ignored) > 1 else ''}: {', '.join(ignored)}")
     return log, nominal, overlay, notes

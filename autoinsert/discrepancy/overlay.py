@@ -22,10 +22,10 @@ an overlay:
   sensors (``joint_offset``, ``joint_compliance``, ``sensor_bias``,
   ``sensor_rotation``) come from :func:`reading_corrections` and are applied to
   readings (:meth:`ReadingCorrections.true_angles`, :meth:`ReadingCorrections.sensor_wrench`);
-- the pybullet testbed: :func:`overlay_to_arm_errors` gives the
-  ``sims.true_arm.ArmErrors`` of the arm, :func:`overlay_payload_body` the true
-  payload body and :func:`wrist_sensor_errors` the wrist sensor's bias and
-  rotation; :func:`testbed_config` puts them into a ``TestbedConfig``;
+- the pybullet testbed: :func:`overlay_payload_body` gives the true payload
+  body and :func:`wrist_sensor_errors` the wrist sensor's bias and rotation;
+  ``sims.overlay`` turns the arm effects into the testbed's ``ArmErrors`` and
+  puts all of it into a ``TestbedConfig``;
 - the discrepancy workflow, which predicts every logged measurement with
   ``nominal + overlay`` and looks for what is still missing.
 """
@@ -56,10 +56,9 @@ __all__ = [
     "apply_to_model",
     "reading_corrections",
     "ReadingCorrections",
-    "overlay_to_arm_errors",
     "overlay_payload_body",
+    "effect_totals",
     "wrist_sensor_errors",
-    "testbed_config",
     "rotation_from_vector",
 ]
 
@@ -308,7 +307,7 @@ def _rpy_matrix(r: float, p: float, y: float) -> np.ndarray:
     return rz @ ry @ rx
 
 
-def _as_totals(effects: Overlay | Mapping | Iterable[Effect]) -> dict[tuple[str, Any, str | None], float]:
+def effect_totals(effects: Overlay | Mapping | Iterable[Effect]) -> dict[tuple[str, Any, str | None], float]:
     if isinstance(effects, Overlay):
         return effects.totals()
     if isinstance(effects, Mapping):
@@ -326,7 +325,7 @@ def apply_to_model(nominal: NominalModel, overlay: Overlay | Mapping | Iterable[
     without a payload name applies to every payload). Sensor-borne effects are
     left to :func:`reading_corrections`.
     """
-    tot = _as_totals(overlay)
+    tot = effect_totals(overlay)
     joints = list(nominal.joints)
     frames = list(nominal.frames)
     payloads = dict(nominal.payloads)
@@ -388,7 +387,7 @@ class ReadingCorrections:
 
 def reading_corrections(overlay: Overlay | Mapping | Iterable[Effect]) -> ReadingCorrections:
     """The joint and wrist-sensor corrections of an overlay (``joint_offset_sum`` goes on joint 4)."""
-    tot = _as_totals(overlay)
+    tot = effect_totals(overlay)
     off, comp, bias, rot = np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(3)
     for (eid, where, _), v in tot.items():
         if eid == "joint_offset":
@@ -405,40 +404,6 @@ def reading_corrections(overlay: Overlay | Mapping | Iterable[Effect]) -> Readin
 
 
 # --------------------------------------------------------------------------- testbed
-def overlay_to_arm_errors(overlay: Overlay | Mapping | Iterable[Effect]):
-    """The overlay's arm effects as the testbed's ``sims.true_arm.ArmErrors``.
-
-    joint_offset (and joint_offset_sum, on joint 4), link_length,
-    joint_compliance, base_tilt and tool_offset. Payload and wrist-sensor
-    effects are not arm errors: see :func:`overlay_payload_body` and
-    :func:`wrist_sensor_errors`.
-    """
-    from sims.true_arm import ArmErrors  # the testbed is optional for the workflow
-
-    tot = _as_totals(overlay)
-    corr = reading_corrections(tot)
-    link = np.zeros(6)
-    tilt = [0.0, 0.0]
-    tool = [0.0, 0.0, 0.0]
-    for (eid, where, _), v in tot.items():
-        if eid == "link_length":
-            link[where - 1] += v
-        elif eid == "base_tilt":
-            tilt["xy".index(where)] += v
-        elif eid == "tool_offset":
-            tool[AXES.index(where)] += v
-    if np.any(corr.joint_compliance_rad_per_nm < 0):
-        bad = [i + 1 for i in np.flatnonzero(corr.joint_compliance_rad_per_nm < 0)]
-        raise OverlayError(f"joint_compliance of joint(s) {bad} is negative; the testbed's arm takes only compliance >= 0")
-    return ArmErrors(
-        joint_offset_rad=tuple(map(float, corr.joint_offset_rad)),
-        link_length_m=tuple(map(float, link)),
-        joint_compliance_rad_per_nm=tuple(map(float, corr.joint_compliance_rad_per_nm)),
-        base_tilt_rad=(float(tilt[0]), float(tilt[1])),
-        tool_offset_m=(float(tool[0]), float(tool[1]), float(tool[2])),
-    )
-
-
 def overlay_payload_body(nominal: NominalModel, overlay: Overlay | Mapping | Iterable[Effect], name: str):
     """The payload ``name`` as a point-like ``PayloadBody`` with the overlay's mass and CoM effects."""
     from ..robot.urdf import PayloadBody
@@ -454,30 +419,3 @@ def wrist_sensor_errors(overlay: Overlay | Mapping | Iterable[Effect]) -> tuple[
     return c.sensor_bias.copy(), c.sensor_rotation_rad.copy()
 
 
-def testbed_config(overlay: Overlay | Mapping | Iterable[Effect], payload: str = "plate",
-                   nominal: NominalModel | None = None, **kwargs: Any):
-    """A ``sims.testbed.TestbedConfig`` whose true arm and payload carry the overlay's effects.
-
-    The wrist sensor's bias and rotation (:func:`wrist_sensor_errors`) are
-    passed as ``wrist_errors=(bias, rotation_vector)`` when ``TestbedConfig``
-    has that field (the testbed applies them to the wrench its sensor reads);
-    otherwise they are not part of the configuration.
-    """
-    import dataclasses
-
-    from sims.testbed import TestbedConfig
-
-    from ..robot.model import default_model
-
-    nominal = nominal or default_model()
-    tot = _as_totals(overlay)
-    touches = any(k[0] in ("payload_mass", "payload_com") and k[2] in (None, payload) and v != 0 for k, v in tot.items())
-    body = overlay_payload_body(nominal, tot, payload) if touches else payload  # else the testbed's own body
-    if "wrist_errors" in {f.name for f in dataclasses.fields(TestbedConfig)} and "wrist_errors" not in kwargs:
-        bias, rot = wrist_sensor_errors(tot)
-        if np.any(bias) or np.any(rot):
-            kwargs["wrist_errors"] = (tuple(map(float, bias)), tuple(map(float, rot)))
-    return TestbedConfig(model=nominal, errors=overlay_to_arm_errors(tot), payload=body, **kwargs)
-
-
-testbed_config.__test__ = False  # type: ignore[attr-defined]  # not a pytest test, whatever imports it

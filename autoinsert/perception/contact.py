@@ -270,7 +270,7 @@ def plate_in_sensor(plate: Any | None = None, model: Any | None = None, grip_off
     """
     from autoinsert.fixture import PlateGeometry
 
-    from .wrist_experiment import tool_in_sensor
+    from .wrist import tool_in_sensor
 
     plate = plate or PlateGeometry()
     T = tool_in_sensor(model) @ plate.plate_in_tool()

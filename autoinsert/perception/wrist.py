@@ -41,11 +41,13 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
+
+from ..provenance import Provenance
 
 __all__ = [
     "BRIDGE_ORDER",
@@ -69,6 +71,7 @@ __all__ = [
     "identify_payload",
     "GravityCompensator",
     "skew",
+    "tool_in_sensor",
 ]
 
 BRIDGE_ORDER = ("Ah", "Av", "Bh", "Bv", "Ch", "Cv", "Dh", "Dv")
@@ -475,6 +478,7 @@ class WristCalibration:
     n_zero_readings: int = 0
     payload: "PayloadModel | None" = None
     created: str = ""
+    provenance: Provenance = field(default_factory=lambda: Provenance("unknown"))
 
     def __post_init__(self) -> None:
         C = np.asarray(self.matrix, dtype=float)
@@ -516,6 +520,7 @@ class WristCalibration:
             "format": CALIBRATION_FORMAT,
             "version": CALIBRATION_VERSION,
             "created": self.created,
+            "provenance": self.provenance.to_json(),
             "components": list(COMPONENTS),
             "bridge_order": list(BRIDGE_ORDER),
             "matrix": self.matrix.tolist(),
@@ -549,6 +554,7 @@ class WristCalibration:
                 n_zero_readings=int(raw.get("n_zero_readings", 0)),
                 payload=None if payload is None else PayloadModel.from_json(payload),
                 created=str(raw.get("created", "")),
+                provenance=Provenance.from_json(raw.get("provenance"), where),
             )
         except (KeyError, TypeError, ValueError) as exc:
             if isinstance(exc, WristCalibrationError):
@@ -775,3 +781,17 @@ class GravityCompensator:
         cov_g = ang * (np.eye(3) - np.outer(g_now, g_now) / gnorm**2)
         cov = reading.covariance + ref.covariance + J @ cov_g @ J.T
         return WristReading(w, cov, reading.n_readings)
+
+
+def tool_in_sensor(model: Any | None = None) -> np.ndarray:
+    """4x4 nominal pose of the tool frame in the wrist-sensor frame (both fixed on the last link)."""
+    from autoinsert.robot.kinematics import Kinematics
+
+    kin = Kinematics(model)
+    q = np.zeros(6)
+    s = kin.frame_pose(q, "wrist_sensor")
+    t = kin.frame_pose(q, "tool")
+    T = np.eye(4)
+    T[:3, :3] = s.rotation.T @ t.rotation
+    T[:3, 3] = s.rotation.T @ (t.position_m - s.position_m)
+    return T

@@ -170,7 +170,9 @@ def _plain(v: Any) -> Any:
 
 def _guard_params(node: py_trees.decorators.EternalGuard) -> dict[str, Any]:
     cond = node.condition
-    func, args, kwargs = cond, (), {}
+    func: Any = cond
+    args: tuple[Any, ...] = ()
+    kwargs: dict[str, Any] = {}
     if isinstance(cond, functools.partial):
         func, args, kwargs = cond.func, cond.args, dict(cond.keywords or {})
     name = getattr(func, "__name__", type(func).__name__)

@@ -4,6 +4,12 @@ Each :meth:`CartesianArm.tick` is one 10 ms control period and returns an
 :class:`ArmSample`: where the arm believes its tool is and the contact wrench
 the wrist sensor measured (zeroed and gravity-compensated, one reading, with
 its per-reading noise). Nothing above this seam knows which backend it has.
+
+The implementations: :class:`autoinsert.robot.sensed_arm.SensedArm` (the
+position layer and the calibrated wrist sensor over any robot interface: the
+pybullet testbed, the VME emulator or the real arm) and the kinematic
+simulator's ``KinematicSim``. :class:`TargetError` is part of the contract:
+``command`` raises it for a pose the arm cannot reach, before any motion.
 """
 
 from __future__ import annotations
@@ -15,7 +21,11 @@ import numpy as np
 
 from .compliance import Compliance
 
-__all__ = ["ArmSample", "CartesianArm"]
+__all__ = ["ArmSample", "CartesianArm", "TargetError"]
+
+
+class TargetError(ValueError):
+    """A commanded pose is outside the workspace or the joint limits; refused before any motion."""
 
 
 @dataclass(frozen=True)

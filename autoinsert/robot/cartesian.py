@@ -6,19 +6,21 @@ inverse kinematics, or GEC-corrected angles), lets the joint controller (legacy
 PI or BSC) compute valve voltages, writes them and reads the next state.
 ``tick()`` never blocks beyond the robot's own ``read()`` (the tick boundary).
 
-It also implements the :class:`CartesianArm` protocol, the seam the skills
-command (the kinematic simulator implements it too).
+The skills do not command it directly: :class:`autoinsert.robot.sensed_arm.SensedArm`
+puts it and the calibrated wrist sensor behind the Cartesian seam
+(:class:`autoinsert.robot.arm.CartesianArm`).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable, Protocol, runtime_checkable
+from typing import Callable
 
 import numpy as np
 import pinocchio as pin
 
+from .arm import TargetError
 from .gec import GECModel, apply_twist
 from .ik import IKError, solve_ik
 from .interface import RobotInterface, RobotState
@@ -28,11 +30,9 @@ from .model import ModelError, NominalModel, default_model
 from .pi import JointPI
 
 __all__ = [
-    "CartesianArm",
     "ControllerName",
     "CONTROLLERS",
     "SlewLimits",
-    "TargetError",
     "PositionLayer",
     "make_controller",
     "slew_step",
@@ -41,32 +41,6 @@ __all__ = [
 ControllerName = str
 _EYE4 = np.eye(4)
 CONTROLLERS = ("pi", "bsc", "bsc+gec")
-
-
-class TargetError(ValueError):
-    """A commanded pose is outside the workspace or the joint limits; refused before any motion."""
-
-
-@runtime_checkable
-class CartesianArm(Protocol):
-    """What the skills see: a tool that goes where it is told, and what the sensors say."""
-
-    @property
-    def period_s(self) -> float: ...
-
-    def tool_pose(self) -> np.ndarray:
-        """The layer's estimate of the real tool pose (4x4, base frame)."""
-        ...
-
-    def command(self, target: np.ndarray) -> None:
-        """Set the goal tool pose (4x4); reached at the slew limits over the coming ticks."""
-        ...
-
-    def hold(self) -> None:
-        """Stop: the goal becomes the current set-point."""
-        ...
-
-    def tick(self) -> RobotState: ...
 
 
 @dataclass(frozen=True)
@@ -160,7 +134,6 @@ class PositionLayer:
         self._goal = self._set.copy()
         return self.state
 
-    # -- CartesianArm ----------------------------------------------------------------------
     def tool_pose(self) -> np.ndarray:
         """The tool pose the layer believes: nominal FK of the readings, plus the GEC correction (position, and
         orientation when the model was fitted on three targets per pose)."""

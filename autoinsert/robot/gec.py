@@ -47,6 +47,7 @@ import pinocchio as pin
 import scipy.linalg
 
 from ..measurement_logs import TARGET_OFFSETS_M, PoseLog
+from ..provenance import Provenance
 from .ik import solve_ik
 from .kinematics import Kinematics
 from .model import NominalModel, default_model
@@ -203,6 +204,7 @@ class GECModel:
     report: FitReport
     model: NominalModel = field(default_factory=default_model, compare=False)
     created: str = ""
+    provenance: Provenance = field(default_factory=lambda: Provenance("unknown"), compare=False)
 
     @property
     def corrects_orientation(self) -> bool:
@@ -277,6 +279,7 @@ class GECModel:
             "format": CALIBRATION_FORMAT,
             "version": CALIBRATION_VERSION,
             "created": self.created,
+            "provenance": self.provenance.to_json(),
             "nominal_model": self.model.name,
             "nominal_model_hash": _model_hash(self.model),
             "order": self.order,
@@ -308,7 +311,11 @@ class GECModel:
         coeffs = np.zeros((7, 6, len(feats)))
         for t in raw["terms"]:
             coeffs[FRAMES.index(t["frame"]), COMPONENTS.index(t["error"]), feats.index(t["feature"])] = t["value"]
-        return cls(order, coeffs.ravel(), FitReport(**raw["fit"]), model, raw.get("created", ""))
+        try:
+            provenance = Provenance.from_json(raw.get("provenance"), str(path))
+        except ValueError as exc:
+            raise GECError(str(exc)) from None
+        return cls(order, coeffs.ravel(), FitReport(**raw["fit"]), model, raw.get("created", ""), provenance)
 
 
 def apply_twist(T: np.ndarray, twist: np.ndarray) -> np.ndarray:
@@ -413,4 +420,5 @@ def fit_gec(log: PoseLog, order: int, *, holdout: PoseLog | None = None, model: 
         targets=1 if log.targets_m is None else 1 + int(log.targets_m.shape[1]),
     )
     created = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-    return GECModel(order, coef, report, model, created)
+    source = log.source or "measured"
+    return GECModel(order, coef, report, model, created, Provenance(source, log.detail or "pose log"))

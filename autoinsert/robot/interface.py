@@ -29,6 +29,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 __all__ = [
+    "ArmFault",
     "BRIDGE_NAMES",
     "DAC_LIMIT_V",
     "Lifecycle",
@@ -49,6 +50,10 @@ class Lifecycle(enum.Enum):
     ACTIVE = "active"
     FINALIZED = "finalized"
     ERROR = "error"
+
+
+class ArmFault(RuntimeError):
+    """The arm reported a hardware fault during a procedure (calibration, measurement); the procedure stopped."""
 
 
 class LifecycleError(RuntimeError):

@@ -6,26 +6,52 @@ contact condition holds. ``terminate()`` stops motion whenever a skill is
 interrupted or fails (a guard, a timeout, a failure), so the strong arm never
 keeps pushing on its own.
 
-Contact-seeking motion is commanded one small step per tick. How contact is
-known depends on ``params.contact_sensing``:
+py_trees calls the lifecycle methods of every behaviour here as follows:
 
-- ``"motion+force"`` (the kinematic simulator, whose plate tracks the command
-  exactly): each step starts *from where the plate is* (the arm's believed
-  tool pose), never accumulated on a set-point that could run away from a
-  blocked plate, and a plate that did not follow the last step
-  (:meth:`ArmSkill.followed`) was stopped by a surface; the wrench counts too.
-- ``"force"`` (the hydraulic arm, simulated or real): its pose is read
-  through 12-bit resolvers (about 1-2 mm at the plate) and lags the command,
-  so "did it follow" means nothing at the scale of one step. Each step
-  starts from the last *commanded* pose (:meth:`ArmSkill.motion_base`), a
-  blocked plate shows as a growing push on the wrist sensor, and only the
-  averaged wrench says "contact".
+- ``setup(**kwargs)`` once, before the first tick (``py_trees.trees.setup``):
+  the arm, the receptacle as the planner is told it is, and the parameters;
+- ``initialise()`` on the tick the behaviour starts running (its first tick,
+  and the first tick of every new attempt: a retry, a restarted sequence);
+- ``update()`` on every tick while it runs, right after ``initialise()`` on
+  its first; it returns at once, never waits for the arm;
+- ``terminate(new_status)`` when it stops running: it succeeded or failed,
+  or a guard, a timeout or a higher priority interrupted it (INVALID).
+
+Contact-seeking motion is commanded one small step per tick. How contact is
+known depends on what the backend can sense, and the tree builders choose
+the behaviours for it when they build the tree (from the backend's declared
+``contact_sensing``; :data:`autoinsert.skills.SENSING_VARIANTS`): every
+sensing-dependent behaviour exists in two classes (or, where the procedure
+differs as a whole, a behaviour of one mode stands for a sub-tree of the
+other: ``SquareToRail``), each derived from one of
+
+- :class:`MotionAndForce` (``"motion+force"``: the kinematic simulator, whose
+  plate tracks the command exactly): each step starts *from where the plate
+  is* (the arm's believed tool pose), never accumulated on a set-point that
+  could run away from a blocked plate, and a plate that did not follow the
+  last step (:meth:`~MotionAndForce.followed`) was stopped by a surface; the
+  wrench counts too;
+- :class:`ForceOnly` (``"force"``: the hydraulic arm, simulated or real): its
+  pose is read through 12-bit resolvers (about 1-2 mm at the plate) and lags
+  the command, so "did it follow" means nothing at the scale of one step.
+  Each step starts from the last *commanded* pose
+  (:meth:`~ForceOnly.motion_base`), a blocked plate shows as a growing push
+  on the wrist sensor, and only the averaged wrench says "contact".
+
+No behaviour reads ``params.contact_sensing``. Behaviours that need neither
+(the back-off, a free-space move to a planned pose) derive from
+:class:`ArmSkill` alone and serve both.
+
+A phase whose stages a reviewer should see is a ``Sequence`` of
+:class:`PhaseStep` behaviours sharing a :class:`StepContext`
+(:func:`link_steps`).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import replace
+from typing import TYPE_CHECKING, Any, ClassVar, Sequence
 
 import numpy as np
 import pinocchio as pin
@@ -33,11 +59,15 @@ import py_trees
 from py_trees.common import Access, Status
 
 from ..fixture import ReceptacleGeometry
-from ..robot.arm import ArmSample, CartesianArm
-from ..robot.cartesian import TargetError
-from .context import KEYS, NAMESPACE, InsertionParams, edge_heading
+from ..robot.arm import ArmSample, CartesianArm, TargetError
+from .geometry import edge_heading
+from .keys import KEYS, NAMESPACE
+from .params import FORCE_ONLY, MOTION_AND_FORCE, InsertionParams
 
-__all__ = ["ArmSkill", "Z"]
+if TYPE_CHECKING:
+    from ..perception.records import ContactEstimate
+
+__all__ = ["ArmSkill", "MotionAndForce", "ForceOnly", "PhaseStep", "StepContext", "link_steps", "Z"]
 
 Z = np.array([0.0, 0.0, 1.0])
 _STORAGE = py_trees.blackboard.Blackboard.storage  # cleared in place by Blackboard.clear(), never replaced
@@ -45,8 +75,28 @@ _SAMPLE_KEY, _BELIEF_KEY, _WRENCH_KEY, _COMMAND_KEY, _CONTACT_KEY = (
     f"{NAMESPACE}/{k}" for k in (KEYS.SAMPLE, KEYS.BELIEF, KEYS.WRENCH, KEYS.COMMAND, KEYS.CONTACT))
 
 
+class StepContext:
+    """What the behaviours of one phase share: a skill alone has its own, the steps of a phase one between them.
+
+    ``smaller_step_tried``: :meth:`ArmSkill.command_plate`'s once-per-attempt
+    half step has been used; ``handover``: the arm sample of the tick a step
+    of the phase last succeeded on; ``values``: what a step leaves for the
+    next (a home pose, ...).
+    """
+
+    __slots__ = ("smaller_step_tried", "handover", "values")
+
+    def __init__(self) -> None:
+        self.smaller_step_tried = False
+        self.handover: object = None
+        self.values: dict[str, Any] = {}
+
+
 class ArmSkill(py_trees.behaviour.Behaviour):
     """Base class: ``setup(arm=..., receptacle=..., params=...)`` hands over the hardware and geometry."""
+
+    #: the contact sensing this behaviour is written for ("motion+force", "force"), None when it needs neither
+    SENSING: ClassVar[str | None] = None
 
     def __init__(self, name: str) -> None:
         super().__init__(name)
@@ -67,10 +117,13 @@ class ArmSkill(py_trees.behaviour.Behaviour):
         self._plate_in_tool = np.eye(4)
         self._last_step: tuple[np.ndarray, float] | None = None  # (translation, turn about the vertical) last commanded
         self._prev_P: np.ndarray | None = None
-        self._smaller_step_tried = False  # once per attempt: see command_plate
+        self.context = StepContext()  # shared with the other steps of a phase by link_steps
         self.param_overrides: dict[str, object] = {}  # this node's own parameters (a tree file's ports), over setup's
 
     def setup(self, **kwargs: object) -> None:
+        """Called once before the first tick (``py_trees.trees.setup(root, arm=..., receptacle=..., params=...)``):
+        keeps the arm (the hardware handle), the receptacle as the planner knows it and the parameters (with
+        this node's own :attr:`param_overrides` over them)."""
         arm = kwargs.get("arm")
         receptacle = kwargs.get("receptacle")
         if arm is None or receptacle is None:
@@ -81,7 +134,7 @@ class ArmSkill(py_trees.behaviour.Behaviour):
         self._tool_from_plate = np.linalg.inv(self._plate_in_tool)
         params = kwargs.get("params")
         if isinstance(params, InsertionParams):
-            self.params = replace(params, **self.param_overrides) if self.param_overrides else params
+            self.params = replace(params, **self.param_overrides) if self.param_overrides else params  # type: ignore[arg-type]
 
     @property
     def dt(self) -> float:
@@ -121,7 +174,7 @@ class ArmSkill(py_trees.behaviour.Behaviour):
             self._now_sample, self._now_B = sample, B
         return self._now_value
 
-    def contact_estimate(self) -> "ContactEstimate | None":  # noqa: F821
+    def contact_estimate(self) -> "ContactEstimate | None":
         """The perception's contact estimate for this tick's averaged wrench (None when the sensing handler was
         not given the receptacle). It costs 10-40 ms in contact: ask at decision points, not every tick."""
         view = _STORAGE.get(_CONTACT_KEY)
@@ -142,70 +195,30 @@ class ArmSkill(py_trees.behaviour.Behaviour):
         F, M = R @ w[:3], R @ w[3:]
         return M + np.cross(origin_B - point_B, F)
 
-    @property
-    def senses_motion(self) -> bool:
-        """Does this backend's measured pose track the command closely enough for :meth:`followed`?"""
-        return self.params.contact_sensing == "motion+force"
-
-    def motion_base(self) -> np.ndarray:
-        """The pose the next relative move starts from (believed frame): where the plate is measured to be
-        when the measured pose tracks the command, else the last commanded pose."""
-        P = self.plate_pose()
-        if self.senses_motion:
-            return P
-        T = _STORAGE.get(_COMMAND_KEY)
-        if T is None:
-            return P
-        return self._belief_inv() @ T @ self._plate_in_tool
-
-    def followed(self, P: np.ndarray, axis: int | None = None, min_fraction: float = 0.3) -> bool | None:
-        """Did the plate (now at ``P``) follow the last :meth:`step`?
-
-        With ``axis`` (0-2), along that axis of the believed frame; with None,
-        the last turn about the vertical. None when no such motion was
-        commanded last tick, and always None under force-only sensing. A plate
-        that moved less than ``min_fraction`` of the step was stopped by something.
-        """
-        if self._last_step is None or self._prev_P is None or not self.senses_motion:
-            return None
-        d, turn = self._last_step
-        if axis is None:
-            if turn == 0.0:
-                return None
-            got = (edge_heading(P[:3, :3]) - edge_heading(self._prev_P[:3, :3])) * math.copysign(1.0, turn)
-            return bool(got >= min_fraction * abs(turn))
-        if d[axis] == 0.0:
-            return None
-        return bool((P[axis, 3] - self._prev_P[axis, 3]) * math.copysign(1.0, d[axis]) >= min_fraction * abs(d[axis]))
-
-    def press(self, axes: tuple[int, ...]) -> np.ndarray:
-        """A creep (believed frame) towards ``-axis`` for each of ``axes`` whose surface is not felt pushing back:
-        contact is kept, never forced deeper than it already is. Under force-only sensing, where the steps
-        accumulate on the set-point, a surface pushing back harder than three times the touch force is
-        backed away from: a push kept between the two."""
-        F = self.force_B()
-        d = np.zeros(3)
-        for k in axes:
-            if F[k] < 0.5 * self.params.touch_force_n:
-                d[k] = -self.params.creep_m
-            elif not self.senses_motion and F[k] > 3.0 * self.params.touch_force_n:
-                d[k] = self.params.creep_m
-        return d
-
-    def clear_floor(self) -> np.ndarray:
-        """Force-only sensing, hovering: a rise (believed frame) while the floor is felt pushing up, which it
-        does only when the arm's error at this pose puts the floor nearer than the hover height."""
-        d = np.zeros(3)
-        if self.force_B()[2] > self.params.touch_force_n:
-            d[2] = self.params.slide_speed_m_s * self.dt
-        return d
-
     def pushback_n(self, axis: int, sign: float = 1.0) -> float:
         """The force [N] a surface ahead pushes back with, along ``sign * axis`` (believed frame), beyond what
         sliding friction on the floor explains (the floor's push times the friction coefficient)."""
         F = self.force_B()
         return float(sign * F[axis] - self.params.friction_guess * max(float(F[2]), 0.0)) if axis != 2 \
             else float(sign * F[2])
+
+    # -- what the sensing mode decides (MotionAndForce, ForceOnly) ----------------------------
+    def motion_base(self) -> np.ndarray:
+        """The pose the next relative move starts from (believed frame); see :class:`MotionAndForce` and
+        :class:`ForceOnly`."""
+        raise NotImplementedError(f"{type(self).__name__}: derive from MotionAndForce or ForceOnly for motion_base()")
+
+    def followed(self, P: np.ndarray, axis: int | None = None, min_fraction: float = 0.3) -> bool | None:
+        """Did the plate (now at ``P``) follow the last :meth:`step`? See :class:`MotionAndForce`."""
+        raise NotImplementedError(f"{type(self).__name__}: derive from MotionAndForce or ForceOnly for followed()")
+
+    def press(self, axes: tuple[int, ...]) -> np.ndarray:
+        """A creep that keeps the surfaces along ``axes`` touched; see :class:`MotionAndForce`, :class:`ForceOnly`."""
+        raise NotImplementedError(f"{type(self).__name__}: derive from MotionAndForce or ForceOnly for press()")
+
+    def step_start(self, P: np.ndarray) -> np.ndarray:
+        """Where :meth:`step` starts from, the plate being at ``P``; see :class:`MotionAndForce`, :class:`ForceOnly`."""
+        raise NotImplementedError(f"{type(self).__name__}: derive from MotionAndForce or ForceOnly for step()")
 
     # -- motion -----------------------------------------------------------------------------
     def command_plate(self, P_B: np.ndarray) -> None:
@@ -216,13 +229,14 @@ class ArmSkill(py_trees.behaviour.Behaviour):
         from its last command instead (a smaller step may stop short of the
         limit); when that is refused too, or it was already tried, the arm
         holds and the skill leaves ``unreachable``, so the workspace guard fails the tree.
+        (An attempt is the skill's run; for the steps of a phase, the phase's: :class:`StepContext`.)
         """
         refused = self._send(P_B)
         if refused is None:
             return
         last = _STORAGE.get(_COMMAND_KEY)
-        if not self._smaller_step_tried and last is not None:
-            self._smaller_step_tried = True
+        if not self.context.smaller_step_tried and last is not None:
+            self.context.smaller_step_tried = True
             start = self._belief_inv() @ last @ self._plate_in_tool
             if self._send(_halfway(start, P_B)) is None:
                 self.feedback_message = f"half a step short of a refused pose ({refused})"
@@ -252,9 +266,9 @@ class ArmSkill(py_trees.behaviour.Behaviour):
     def step(self, P: np.ndarray, translation: np.ndarray, turn_rad: float = 0.0,
              about: np.ndarray | None = None) -> None:
         """Command one tick's motion: a turn about the vertical through ``about``, then ``translation`` (believed
-        frame), from the plate's pose ``P`` (or, under force-only sensing, from the last command).
+        frame), from :meth:`step_start` (the plate's pose ``P``, or under force-only sensing the last command).
         :meth:`followed` checks it next tick."""
-        start = P if self.senses_motion else self.motion_base()
+        start = self.step_start(P)
         cmd = start.copy()
         if turn_rad:
             c, s = math.cos(turn_rad), math.sin(turn_rad)
@@ -284,11 +298,159 @@ class ArmSkill(py_trees.behaviour.Behaviour):
         self._last_step = None
 
     def terminate(self, new_status: Status) -> None:
-        """Runs when the attempt ends (success, failure or interruption): an interrupted or failed skill stops
+        """Called by py_trees when the behaviour stops running: it succeeded or failed (``new_status``), or it
+        was interrupted (INVALID: a guard, a timeout, a higher priority). A failed or interrupted skill stops
         the arm; the next attempt may again try a smaller step."""
-        self._smaller_step_tried = False
+        self.context.smaller_step_tried = False
+        self._stop_motion(new_status)
+
+    def _stop_motion(self, new_status: Status) -> None:
+        """Hold the arm when the behaviour failed or was stopped (INVALID).
+
+        INVALID also comes when a parent only resets a finished behaviour: the
+        tree's selector does so to the failed placement on the tick after it
+        started backing off, and the hold then ends the back-off's lift. The
+        trials' outcomes have always included that hold, so it stays.
+        """
         if new_status in (Status.INVALID, Status.FAILURE) and self.arm is not None:
             self.arm.hold()
+
+
+class MotionAndForce(ArmSkill):
+    """The behaviour for a backend whose measured pose tracks the command (``contact_sensing`` "motion+force"):
+    steps start from the measured plate, and a plate that stopped following them met something."""
+
+    SENSING: ClassVar[str | None] = MOTION_AND_FORCE
+
+    def motion_base(self) -> np.ndarray:
+        """Where the plate is measured to be (believed frame): the next relative move starts there."""
+        return self.plate_pose()
+
+    def followed(self, P: np.ndarray, axis: int | None = None, min_fraction: float = 0.3) -> bool | None:
+        """Did the plate (now at ``P``) follow the last :meth:`step`?
+
+        With ``axis`` (0-2), along that axis of the believed frame; with None,
+        the last turn about the vertical. None when no such motion was
+        commanded last tick. A plate that moved less than ``min_fraction`` of
+        the step was stopped by something.
+        """
+        if self._last_step is None or self._prev_P is None:
+            return None
+        d, turn = self._last_step
+        if axis is None:
+            if turn == 0.0:
+                return None
+            got = (edge_heading(P[:3, :3]) - edge_heading(self._prev_P[:3, :3])) * math.copysign(1.0, turn)
+            return bool(got >= min_fraction * abs(turn))
+        if d[axis] == 0.0:
+            return None
+        return bool((P[axis, 3] - self._prev_P[axis, 3]) * math.copysign(1.0, d[axis]) >= min_fraction * abs(d[axis]))
+
+    def press(self, axes: tuple[int, ...]) -> np.ndarray:
+        """A creep (believed frame) towards ``-axis`` for each of ``axes`` whose surface is not felt pushing back:
+        contact is kept, never forced deeper than it already is (each step starts from the measured plate)."""
+        F = self.force_B()
+        d = np.zeros(3)
+        for k in axes:
+            if F[k] < 0.5 * self.params.touch_force_n:
+                d[k] = -self.params.creep_m
+        return d
+
+    def step_start(self, P: np.ndarray) -> np.ndarray:
+        """The plate's measured pose ``P``."""
+        return P
+
+
+class ForceOnly(ArmSkill):
+    """The behaviour for a backend that tells contact by the wrench alone (``contact_sensing`` "force"): motion
+    accumulates on the commanded set-point, and "did it follow" is never asked."""
+
+    SENSING: ClassVar[str | None] = FORCE_ONLY
+
+    def motion_base(self) -> np.ndarray:
+        """The last commanded plate pose (believed frame; the measured one before any command): the measured
+        pose lags it and is quantized by the resolvers."""
+        P = self.plate_pose()
+        T = _STORAGE.get(_COMMAND_KEY)
+        if T is None:
+            return P
+        return self._belief_inv() @ T @ self._plate_in_tool
+
+    def followed(self, P: np.ndarray, axis: int | None = None, min_fraction: float = 0.3) -> bool | None:
+        """Always None: a lagging, resolver-quantized pose cannot say whether one small step was followed."""
+        return None
+
+    def press(self, axes: tuple[int, ...]) -> np.ndarray:
+        """A creep (believed frame) towards ``-axis`` for each of ``axes`` whose surface is not felt pushing back,
+        and away from a surface pushing back harder than three times the touch force (the steps accumulate on
+        the set-point): a push kept between the two."""
+        F = self.force_B()
+        d = np.zeros(3)
+        for k in axes:
+            if F[k] < 0.5 * self.params.touch_force_n:
+                d[k] = -self.params.creep_m
+            elif F[k] > 3.0 * self.params.touch_force_n:
+                d[k] = self.params.creep_m
+        return d
+
+    def step_start(self, P: np.ndarray) -> np.ndarray:
+        """The last commanded pose (:meth:`motion_base`)."""
+        return self.motion_base()
+
+    def clear_floor(self) -> np.ndarray:
+        """Hovering: a rise (believed frame) while the floor is felt pushing up, which it does only when the arm's
+        error at this pose puts the floor nearer than the hover height."""
+        d = np.zeros(3)
+        if self.force_B()[2] > self.params.touch_force_n:
+            d[2] = self.params.slide_speed_m_s * self.dt
+        return d
+
+
+class PhaseStep(ArmSkill):
+    """One step of a phase that is tree structure: a ``Sequence`` of steps sharing a :class:`StepContext`.
+
+    The steps hand over as the stage machine they replace changed stage: a
+    step that succeeds leaves the tick's arm sample in the context, and the
+    step the sequence then starts in the same tick only starts (its
+    ``initialise()`` commands what it needs) and waits for the next sample
+    (:meth:`taking_over`), so that each sample is decided on once. A step
+    started any other way (the phase's first, a retry) starts a new attempt
+    at the phase: the once-per-attempt half step of :meth:`command_plate` is
+    available again. The attempt's state is the context's, not any one step's.
+    """
+
+    _taking_over = False
+
+    def initialise(self) -> None:
+        """Called by py_trees on the tick the step starts: is this a hand-over within the phase, or its start?"""
+        ctx = self.context
+        self._taking_over = ctx.handover is not None and ctx.handover is self.sample
+        if not self._taking_over:
+            ctx.smaller_step_tried = False
+            ctx.values.clear()
+
+    def taking_over(self) -> bool:
+        """True once, on the first ``update()`` of a step started by a hand-over: that tick's sample was decided
+        on by the step before."""
+        if self._taking_over:
+            self._taking_over = False
+            return True
+        return False
+
+    def terminate(self, new_status: Status) -> None:
+        """Called by py_trees when the step stops running: on success it hands over to the next step (the
+        tick's sample); failed or interrupted, it stops the arm."""
+        if new_status is Status.SUCCESS:
+            self.context.handover = self.sample
+        self._stop_motion(new_status)
+
+
+def link_steps(children: Sequence[py_trees.behaviour.Behaviour]) -> None:
+    """Give the :class:`PhaseStep` behaviours among ``children`` (one sequence's) a shared :class:`StepContext`."""
+    ctx = StepContext()
+    for c in children:
+        if isinstance(c, PhaseStep):
+            c.context = ctx
 
 
 def _halfway(A: np.ndarray, B: np.ndarray) -> np.ndarray:

@@ -30,6 +30,13 @@ A descent that stops high (on a rail top: the corner was not inside the
 rails) lifts and starts again with the corner 3 mm further in, up to
 ``max_attempts`` (then ``hung``). The judge, not this skill, says whether
 the plate is seated.
+
+The stages stay inside the skill (``stage``, one method each): a high
+descent starts the attempt again from the lift, a loop through four of
+them that a ``Retry`` over a sequence of steps would restart a tick later.
+:class:`SeatCompliant` plans its stiff moves from where the plate is
+measured to be, :class:`SeatCompliantByForce` from the last commanded pose;
+the tree builder picks one.
 """
 
 from __future__ import annotations
@@ -42,11 +49,10 @@ from py_trees.common import Status
 from ..fixture import ReceptacleGeometry
 from ..robot.arm import CartesianArm
 from ..robot.compliance import STIFF, Compliance
-from .base import ArmSkill
-from .context import lowest_corner, lowest_z
-from .pitch_corner import tilted_plate_pose
+from .base import ArmSkill, ForceOnly, MotionAndForce
+from .geometry import lowest_corner, lowest_z, tilted_plate_pose
 
-__all__ = ["SeatCompliant"]
+__all__ = ["SeatCompliant", "SeatCompliantByForce"]
 
 SETTLE_TICKS = 30  # after a stiff move, before the next stage
 D_XY = 10000.0  # N s/m: a 15 N bias moves the free plate at 1.5 mm/s
@@ -64,9 +70,9 @@ HUNG_M = 0.012  # a descent that ends with the lowest point this high is on a ra
 MAX_OFFSET_RAD = 0.08
 
 
-class SeatCompliant(ArmSkill):
-    def __init__(self, name: str = "SeatCompliant") -> None:
-        super().__init__(name)
+class _SeatCompliant(ArmSkill):
+    def __init__(self, name: str | None = None) -> None:
+        super().__init__(name or type(self).__name__)
         self.seat_pitch_deg = 1.2
         self.seat_roll_deg = 0.7
         self.seat_side_n = 15.0
@@ -75,6 +81,7 @@ class SeatCompliant(ArmSkill):
         self.inset_m = 0.0
 
     def initialise(self) -> None:
+        """Called by py_trees on the skill's first tick: the first attempt, from lifting to re-tilt."""
         assert self.arm is not None
         self.attempt = 0
         self.inset = np.array([self.inset_m, self.inset_m])
@@ -123,6 +130,7 @@ class SeatCompliant(ArmSkill):
         return self.receptacle
 
     def update(self) -> Status:
+        """Called by py_trees on every tick the skill runs: the current stage's tick (``_lift``, ``_tilt``, ...)."""
         self.wait += 1
         return getattr(self, f"_{self.stage}")()  # type: ignore[no-any-return]
 
@@ -209,6 +217,15 @@ class SeatCompliant(ArmSkill):
         return Status.RUNNING
 
     def terminate(self, new_status: Status) -> None:
+        """Called by py_trees when the skill stops running: failed or interrupted, the arm goes stiff and holds."""
         if self.arm is not None and new_status in (Status.INVALID, Status.FAILURE):
             self.arm.comply(None)
         super().terminate(new_status)
+
+
+class SeatCompliant(MotionAndForce, _SeatCompliant):
+    """Seat the plate compliantly (see the module), each move planned from where the plate is measured to be."""
+
+
+class SeatCompliantByForce(ForceOnly, _SeatCompliant):
+    """Seat the plate compliantly (see the module), each move planned from the last commanded pose."""

@@ -5,6 +5,12 @@ where the force acts (from the moment about the plate's centre) to a
 corrective motion by a fixed rule: away from the side that touches, a yaw
 step when it touches near a corner; lift, correct, lower again. Steps halve
 when a correction reverses.
+
+The approach, lowering and corrections stay inside the skill (``stage``):
+they are one rule applied up to ``max_corrections`` times, a loop, and the
+baseline is kept as the thesis describes it. :class:`DirectInsert` tells a
+contact by the plate not following or the floor pushing up,
+:class:`DirectInsertByForce` by the push alone; the tree builder picks one.
 """
 
 from __future__ import annotations
@@ -14,10 +20,10 @@ import math
 import numpy as np
 from py_trees.common import Status
 
-from .base import ArmSkill
-from .context import pivot
+from .base import ArmSkill, ForceOnly, MotionAndForce
+from .geometry import pivot
 
-__all__ = ["DirectInsert", "correction_for"]
+__all__ = ["DirectInsert", "DirectInsertByForce", "correction_for"]
 
 Z = np.array([0.0, 0.0, 1.0])
 
@@ -32,12 +38,13 @@ def correction_for(r_xy: np.ndarray, width_m: float, length_m: float, step_m: fl
     return np.array([dx, dy]), dyaw
 
 
-class DirectInsert(ArmSkill):
-    def __init__(self, name: str = "DirectInsert", max_corrections: int = 40) -> None:
-        super().__init__(name)
+class _Direct(ArmSkill):
+    def __init__(self, name: str | None = None, max_corrections: int = 40) -> None:
+        super().__init__(name or type(self).__name__)
         self.max_corrections = max_corrections
 
     def initialise(self) -> None:
+        """Called by py_trees on the skill's first tick: to the approach height over the believed seat."""
         self.cmd = np.eye(4)
         self.cmd[2, 3] = self.params.approach_height_m
         self.command_plate(self.cmd)
@@ -52,6 +59,7 @@ class DirectInsert(ArmSkill):
         self.phase("approaching the seat")
 
     def update(self) -> Status:
+        """Called by py_trees on every tick the skill runs: a move's progress, one step down, or a correction."""
         assert self.receptacle is not None
         p = self.params
         P = self.plate_pose()
@@ -103,3 +111,13 @@ class DirectInsert(ArmSkill):
         self.phase(f"correction {self.corrections}: dx {dxy[0] * 1e3:+.1f} mm, dy {dxy[1] * 1e3:+.1f} mm, "
                    f"dyaw {math.degrees(dyaw):+.2f} deg")
         return Status.RUNNING
+
+
+class DirectInsert(MotionAndForce, _Direct):
+    """Lower the level plate onto the believed seat; a contact is the plate not following or the floor pushing
+    up; correct by the rule and lower again."""
+
+
+class DirectInsertByForce(ForceOnly, _Direct):
+    """Lower the level plate onto the believed seat; a contact is the floor (or a rail top) pushing up; correct by
+    the rule and lower again."""

@@ -1,4 +1,4 @@
-"""PitchCornerContact: tilt the plate by a known amount, lower its low corner onto the floor, and find the floor.
+"""PitchCornerContact(ByForce): tilt the plate by a known amount, lower a low corner onto the floor, find the floor.
 
 The plate is rolled (its +y end up) and pitched (its +x side up) so that its
 (-x, -y) lower corner is the lowest point and every other part stays above the
@@ -26,6 +26,17 @@ Recovery (memory across attempts): no touch within the maximum descent, or a
 touch far outside the believed floor's range (a rail top), or an implausible
 tilt, backs off to the approach height, moves the corner further in and tries
 again; after ``max_attempts`` it fails (``lost_contact`` or ``hung``).
+
+:class:`PitchCornerContact` is the one-corner procedure (motion and force
+sensed), :class:`PitchCornerContactByForce` the three-corner one (force
+only); the tree builder picks one. The touches, their moves and the back-off
+stay inside the skill (``stage``): a retry backs off from wherever the
+attempt failed (any touch, or the fit of the three), waits to be up, and
+starts the next attempt further in. As tree structure (a ``Retry`` over a
+sequence of touches) the failed touch would stop the arm as it fails and the
+restarted sequence would stop it again on the next tick, holds the skill
+never made, which changes the trials' outcomes (on the kinematic simulator
+a hold moves its set-point to where the plate is).
 """
 
 from __future__ import annotations
@@ -35,40 +46,24 @@ import math
 import numpy as np
 from py_trees.common import Status
 
-from .base import ArmSkill
-from .context import floor_frame, lowest_corner, rotation_about
+from .base import ArmSkill, ForceOnly, MotionAndForce
+from .geometry import floor_frame, lowest_corner, tilted_plate_pose
 
-__all__ = ["PitchCornerContact", "tilted_plate_pose"]
+__all__ = ["PitchCornerContact", "PitchCornerContactByForce", "tilted_plate_pose"]
 
 TOUCH_WINDOW_M = 0.022  # the floor at the corner is within this of the belief (z, roll and pitch misalignment)
 MAX_FLOOR_TILT_RAD = math.radians(3.0)
-LIFT_M = 0.001  # between floor touches
-LIFT_FORCE_M = 0.005  # ... under force-only sensing, where the set-point has run on into the floor by the lag
+LIFT_M = 0.001  # between floor touches of one corner
 
 
-def tilted_plate_pose(corner_B: np.ndarray, roll_rad: float, pitch_rad: float, corner_P: np.ndarray,
-                      yaw_rad: float = 0.0) -> np.ndarray:
-    """Plate pose (believed frame) tilted so that its corner ``corner_P`` is lowest and sits at ``corner_B``.
+class _CornerTouches(ArmSkill):
+    """Pitch the plate, lower a corner onto the floor, touch the floor at three points, re-base the belief."""
 
-    Roll raises the +y end, pitch raises the +x side (the (-x, -y) corner is
-    lowest with both positive), yaw (about the vertical through the corner,
-    applied last) turns the plate.
-    """
-    R = rotation_about(np.array([0.0, 0, 1]), yaw_rad) @ rotation_about(np.array([1.0, 0, 0]), roll_rad) @ \
-        rotation_about(np.array([0, 1.0, 0]), -pitch_rad)
-    P = np.eye(4)
-    P[:3, :3] = R
-    P[:3, 3] = corner_B - R @ corner_P
-    return P
-
-
-class PitchCornerContact(ArmSkill):
-    """Pitch the plate, lower its corner onto the floor, touch the floor at three points, re-base the belief."""
-
-    def __init__(self, name: str = "PitchCornerContact") -> None:
-        super().__init__(name)
+    def __init__(self, name: str | None = None) -> None:
+        super().__init__(name or type(self).__name__)
 
     def initialise(self) -> None:
+        """Called by py_trees on the skill's first tick: the first attempt's approach."""
         assert self.receptacle is not None
         self.corner_P = lowest_corner(self.receptacle)
         self.attempt = 0
@@ -77,7 +72,7 @@ class PitchCornerContact(ArmSkill):
     # -- plan ------------------------------------------------------------------------------
     def _corners(self) -> list[tuple[float, float]]:
         """The (x, y) signs of the corner each touch lands, in order (the last is the one the later phases use)."""
-        return [(-1.0, -1.0)] * 3 if self.senses_motion else [(1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)]
+        raise NotImplementedError
 
     def _approach_pose(self, signs: tuple[float, float], z_offset_m: float = 0.0) -> np.ndarray:
         """The tilted pose with corner ``signs`` lowest, ``approach_height_m`` (plus ``z_offset_m``) above the
@@ -116,6 +111,7 @@ class PitchCornerContact(ArmSkill):
 
     # -- tick ------------------------------------------------------------------------------
     def update(self) -> Status:
+        """Called by py_trees on every tick the skill runs: a move's progress, one descent step, or a touch."""
         assert self.arm is not None
         if self.stage == "move":
             if self.arm.at_goal():
@@ -154,40 +150,20 @@ class PitchCornerContact(ArmSkill):
         return Status.RUNNING
 
     def _retouch(self, P: np.ndarray) -> Status:
-        """First contact, found fast: go on pressing slowly until the plate stops, for a repeatable height."""
-        corner = self._corner(P)
-        if (not self.touches or not self.senses_motion) and abs(corner[2]) > TOUCH_WINDOW_M:
-            self.hold()
-            return self._retry(f"touched {corner[2] * 1e3:+.1f} mm from the believed floor (a rail top?)", "hung")
-        if not self.senses_motion:
-            return self._touched(P)  # force-only sensing: the touch is where the push was felt
-        self.stage = "fine"
-        self.descended = 0.0
-        self._last_step = None
-        return Status.RUNNING
+        """First contact, found fast (see the two classes)."""
+        raise NotImplementedError
+
+    def _next_touch(self, corner: np.ndarray) -> None:
+        """After a touch at ``corner`` (fewer than three so far): move on to where the next one starts."""
+        raise NotImplementedError
 
     def _touched(self, P: np.ndarray) -> Status:
         self.hold()
         corner = self._corner(P)
         self.touches.append(corner)
         self.touched_corners.append(self.corner_P.copy())
-        d = self.params.floor_probe_m
-        if len(self.touches) < 3 and not self.senses_motion:
-            up = self.motion_base()
-            up[2, 3] += self.params.approach_height_m
-            nxt = self._approach_pose(self._corners()[len(self.touches)], self.touches[0][2])
-            self.max_descent = self.params.approach_height_m + TOUCH_WINDOW_M
-            self._go([up, nxt], "descend")
-            return Status.RUNNING
         if len(self.touches) < 3:
-            nxt = self.touches[0] + (np.array([d, 0.0, 0.0]) if len(self.touches) == 1 else np.array([0.0, d, 0.0]))
-            up = self.motion_base()
-            lift = LIFT_M if self.senses_motion else LIFT_FORCE_M
-            up[2, 3] += lift
-            over = up.copy()
-            over[:2, 3] += nxt[:2] - corner[:2]
-            self.max_descent = lift + 0.010  # the floor's tilt cannot put the next touch further down
-            self._go([up, over], "descend")
+            self._next_touch(corner)
             return Status.RUNNING
         T = floor_frame(self._floor_points())
         tilt = math.acos(min(1.0, T[2, 2]))
@@ -198,24 +174,8 @@ class PitchCornerContact(ArmSkill):
         return Status.SUCCESS
 
     def _floor_points(self) -> np.ndarray:
-        """The three floor points the plane is fitted through.
-
-        With one corner at three places these are the touches. With three
-        corners the believed heights are placed at the corners' own plate
-        coordinates (about their common offset), not at their believed
-        positions: each height then reads the floor *plus* the arm's
-        orientation error at that corner's lever, and a plane over the plate's
-        own coordinates is the tilt at which the plate, as the arm believes
-        it, stands level (to first order, exactly when the three touches were
-        made with the plate at the same place; the insets differ by a few
-        centimetres, which with a 1 degree floor costs a fraction of a millimetre).
-        """
-        q = np.array(self.touches)
-        if self.senses_motion:
-            return q
-        c = np.array(self.touched_corners)
-        offset = np.mean(q[:, :2] - c[:, :2], axis=0)
-        return np.column_stack([c[:, :2] + offset, q[:, 2]])
+        """The three floor points the plane is fitted through (see the two classes)."""
+        raise NotImplementedError
 
     def _retry(self, why: str, mode: str) -> Status:
         self.attempt += 1
@@ -234,3 +194,88 @@ class PitchCornerContact(ArmSkill):
     def _start_retry(self) -> Status:
         self._start_attempt()
         return Status.RUNNING
+
+
+class PitchCornerContact(MotionAndForce, _CornerTouches):
+    """Pitch the plate, lower its (-x, -y) corner onto the floor, touch the floor there and ``floor_probe_m``
+    along x and along y, re-base the belief on the plane through the three touches.
+
+    Each touch is found fast (the plate stops following, or the floor pushes
+    up), then pressed on at ``touch_speed_m_s`` until the plate stops
+    following: pressed to the same depth every time, its height is known to a
+    few micrometres. Between touches the corner lifts ``LIFT_M`` and moves over.
+    """
+
+    def _corners(self) -> list[tuple[float, float]]:
+        return [(-1.0, -1.0)] * 3
+
+    def _retouch(self, P: np.ndarray) -> Status:
+        """First contact, found fast: go on pressing slowly until the plate stops, for a repeatable height."""
+        corner = self._corner(P)
+        if not self.touches and abs(corner[2]) > TOUCH_WINDOW_M:
+            self.hold()
+            return self._retry(f"touched {corner[2] * 1e3:+.1f} mm from the believed floor (a rail top?)", "hung")
+        self.stage = "fine"
+        self.descended = 0.0
+        self._last_step = None
+        return Status.RUNNING
+
+    def _next_touch(self, corner: np.ndarray) -> None:
+        d = self.params.floor_probe_m
+        nxt = self.touches[0] + (np.array([d, 0.0, 0.0]) if len(self.touches) == 1 else np.array([0.0, d, 0.0]))
+        up = self.motion_base()
+        up[2, 3] += LIFT_M
+        over = up.copy()
+        over[:2, 3] += nxt[:2] - corner[:2]
+        self.max_descent = LIFT_M + 0.010  # the floor's tilt cannot put the next touch further down
+        self._go([up, over], "descend")
+
+    def _floor_points(self) -> np.ndarray:
+        """The three touches themselves."""
+        return np.array(self.touches)
+
+
+class PitchCornerContactByForce(ForceOnly, _CornerTouches):
+    """Touch the floor with three corners, (+x, -y), (-x, +y) and last (-x, -y), each tilted to be lowest, and
+    re-base the belief on the floor relative to the plate as the arm believes it.
+
+    The arm's own orientation error at the plate (a few degrees that GEC, a
+    position correction, leaves) shows in the three believed corner heights,
+    and the floor they give is the floor relative to the plate as the arm
+    believes it, which is what levelling the plate needs. A touch is where the
+    push was felt (a lagging arm cannot press on to a repeatable depth); each
+    must be within ``TOUCH_WINDOW_M`` of the believed floor.
+    """
+
+    def _corners(self) -> list[tuple[float, float]]:
+        return [(1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)]
+
+    def _retouch(self, P: np.ndarray) -> Status:
+        """Contact: the touch is where the push was felt (unless far from the believed floor: a rail top)."""
+        corner = self._corner(P)
+        if abs(corner[2]) > TOUCH_WINDOW_M:
+            self.hold()
+            return self._retry(f"touched {corner[2] * 1e3:+.1f} mm from the believed floor (a rail top?)", "hung")
+        return self._touched(P)
+
+    def _next_touch(self, corner: np.ndarray) -> None:
+        up = self.motion_base()
+        up[2, 3] += self.params.approach_height_m
+        nxt = self._approach_pose(self._corners()[len(self.touches)], self.touches[0][2])
+        self.max_descent = self.params.approach_height_m + TOUCH_WINDOW_M
+        self._go([up, nxt], "descend")
+
+    def _floor_points(self) -> np.ndarray:
+        """The believed heights placed at the corners' own plate coordinates (about their common offset).
+
+        Each height then reads the floor *plus* the arm's orientation error at
+        that corner's lever, and a plane over the plate's own coordinates is
+        the tilt at which the plate, as the arm believes it, stands level (to
+        first order, exactly when the three touches were made with the plate
+        at the same place; the insets differ by a few centimetres, which with
+        a 1 degree floor costs a fraction of a millimetre).
+        """
+        q = np.array(self.touches)
+        c = np.array(self.touched_corners)
+        offset = np.mean(q[:, :2] - c[:, :2], axis=0)
+        return np.column_stack([c[:, :2] + offset, q[:, 2]])

@@ -11,7 +11,18 @@ skill's ports are its constructor settings (``axis``, ``keep_axes``,
 reads: a value given in the XML is that skill's own, checked as the
 parameters check it; ``{key}`` ports are blackboard bindings and are left to
 the blackboard. The main tree is ``main_tree_to_execute`` (or the only one);
-``SubTree ID=...`` inlines another ``BehaviorTree`` of the file.
+``SubTree ID=...`` inlines another ``BehaviorTree`` of the file. The steps of
+a phase that is tree structure (:class:`~autoinsert.skills.PhaseStep`) share
+the context of the ``Sequence`` they are in.
+
+A file written before the sensing modes became a choice of behaviours (each
+skill then had a ``contact_sensing`` port, and ``SquareToRail``,
+``RotateIntoPlace`` and ``VerifySeated`` were one action each) still loads:
+a skill with a ``contact_sensing`` port is the class for that mode
+(:func:`autoinsert.skills.for_sensing`), and those three IDs are the
+behaviour or sub-tree the tree builders make for it (without the port, for
+the parameters' mode), each of its behaviours taking the node's parameter
+ports (any :class:`~autoinsert.skills.InsertionParams` field) as its own.
 
 Every problem is a :class:`~autoinsert.robot.model.ModelError` naming the
 file, the line and the node.
@@ -29,16 +40,20 @@ from typing import Any, Callable
 import py_trees
 
 from ..robot.model import ModelError
-from ..skills import InsertionParams, PitchCornerContact, RotateIntoPlace, SlideToRail, SquareToRail, VerifySeated
-from ..skills.compliant_seat import SeatCompliant
-from ..skills.direct import DirectInsert
+from ..skills import (CONTACT_SENSING, SENSING_VARIANTS, ArmSkill, CheckHeight, FitRailLine, InsertionParams,
+                      LevelOverSeat, SquareToRail, TouchRail, for_sensing, link_steps)
 from .guards import BackOff, SimTimeout, force_guard, sensor_guard, workspace_guard
+from .phases import rotate_into_place, square_to_rail, verify_seated
 
 __all__ = ["load_btcpp_tree", "SKILLS", "GUARDS"]
 
-#: custom action IDs -> skill classes
-SKILLS: dict[str, type] = {cls.__name__: cls for cls in (
-    PitchCornerContact, SlideToRail, SquareToRail, RotateIntoPlace, VerifySeated, DirectInsert, BackOff, SeatCompliant)}
+#: custom action IDs -> skill classes (both classes of every sensing mode, and those that serve both)
+_SKILL_CLASSES: tuple[type[ArmSkill], ...] = (*(c for pair in SENSING_VARIANTS.items() for c in pair), SquareToRail,
+                                              TouchRail, FitRailLine, LevelOverSeat, CheckHeight, BackOff)
+SKILLS: dict[str, type[ArmSkill]] = {cls.__name__: cls for cls in _SKILL_CLASSES}
+#: node IDs of earlier files that stand for what a tree builder makes (a behaviour or a sub-tree) for a mode
+LEGACY_PHASES: dict[str, Callable[[InsertionParams], py_trees.behaviour.Behaviour]] = {
+    "SquareToRail": square_to_rail, "RotateIntoPlace": rotate_into_place, "VerifySeated": verify_seated}
 #: guard condition IDs -> (guard factory, its own ports)
 GUARDS: dict[str, tuple[Callable[..., py_trees.behaviour.Behaviour], tuple[str, ...]]] = {
     "ForceBelow": (lambda child, limit_n: force_guard(child, limit_n), ("limit_n",)),
@@ -128,17 +143,23 @@ class _Importer:
                 return self.guard(e, kids)
             self.ports(e, ())
             cls = py_trees.composites.Sequence if "Sequence" in tag else py_trees.composites.Selector
-            return cls(name, memory=not tag.startswith("Reactive"), children=[self.node(k) for k in kids])
+            children = [self.node(k) for k in kids]
+            if cls is py_trees.composites.Sequence:
+                link_steps(children)  # the steps of a phase that is tree structure share its context
+            return cls(name, memory=not tag.startswith("Reactive"), children=children)
         if tag in DECORATORS:
             return self.decorator(e, name, kids)
         if tag in LEAVES:
             self.ports(e, ())
             self.leaf(e, kids)
             return (py_trees.behaviours.Success if tag == "AlwaysSuccess" else py_trees.behaviours.Failure)(name)
-        if tag in SKILLS:
+        if tag in SKILLS or tag in LEGACY_PHASES:
             self.leaf(e, kids)
+            if e.get("contact_sensing") is not None or tag not in SKILLS:
+                return self.legacy(e, tag, name)
             return self.skill(e, SKILLS[tag], name)
-        known = sorted(SKILLS) + sorted(GUARDS) + sorted(CONTROLS + DECORATORS + LEAVES + ("SubTree",))
+        known = sorted(set(SKILLS) | set(LEGACY_PHASES)) + sorted(GUARDS) + \
+            sorted(CONTROLS + DECORATORS + LEAVES + ("SubTree",))
         raise self.fail(e, f"unknown node ID {tag!r}; known: {', '.join(known)}")
 
     def leaf(self, e: ET.Element, kids: list[ET.Element]) -> None:
@@ -201,20 +222,32 @@ class _Importer:
             raise self.fail(e, f"unknown port {k!r}" + (f"; its ports: {', '.join(own)}" if own else
                                                        " (this node has no ports)"))
 
-    def skill(self, e: ET.Element, cls: type, name: str) -> py_trees.behaviour.Behaviour:
-        from ..review.describe import skill_parameters
+    def legacy(self, e: ET.Element, tag: str, name: str) -> py_trees.behaviour.Behaviour:
+        """A node of an earlier file: the class (or sub-tree) for its ``contact_sensing`` port, or the parameters'
+        mode; its parameter ports are every one of its behaviours' own."""
+        mode = e.get("contact_sensing") or self.params.contact_sensing
+        if mode not in CONTACT_SENSING:
+            raise self.fail(e, f"port contact_sensing: expected one of {', '.join(CONTACT_SENSING)}, got {mode!r}")
+        cls = SKILLS.get(tag)
+        if cls is not None:
+            try:
+                target = for_sensing(cls, mode)
+            except ValueError:  # a class of the other mode with no counterpart: the builders make a sub-tree now
+                target = None
+            if target is not None:
+                return self.skill(e, target, name, any_param=True)
+        ports = tuple(f for f in _PARAM_TYPES if f != "contact_sensing")
+        self.ports(e, ports + ("contact_sensing",))
+        overrides = self.overrides(e, ports)
+        root = LEGACY_PHASES[tag](replace(self.params, contact_sensing=mode))
+        root.name = name
+        for n in root.iterate():
+            if isinstance(n, ArmSkill):
+                n.param_overrides = dict(overrides)
+        return root
 
-        sig = inspect.signature(cls)
-        settings = [p for p in sig.parameters if p != "name"]
-        reads = skill_parameters(cls)
-        self.ports(e, tuple(settings) + reads)
-        kwargs: dict[str, Any] = {}
-        for p in settings:
-            param = sig.parameters[p]
-            if e.get(p) is not None:
-                kwargs[p] = self.setting(e, p, param)
-            elif param.default is inspect.Parameter.empty:
-                raise self.fail(e, f"port {p} is required")
+    def overrides(self, e: ET.Element, reads: tuple[str, ...]) -> dict[str, Any]:
+        """The parameter ports of ``e`` among ``reads``, checked as the parameters check them."""
         overrides: dict[str, Any] = {}
         for f in reads:
             text = e.get(f)
@@ -225,6 +258,27 @@ class _Importer:
                 replace(self.params, **overrides)
             except ModelError as exc:
                 raise self.fail(e, str(exc)) from None
+        return overrides
+
+    def skill(self, e: ET.Element, cls: type, name: str, any_param: bool = False) -> py_trees.behaviour.Behaviour:
+        from ..review.describe import skill_parameters
+
+        sig = inspect.signature(cls)
+        settings = [p for p in sig.parameters if p != "name"]
+        reads = skill_parameters(cls)
+        if any_param:  # an earlier file's node: whatever its class read then
+            reads = tuple(f for f in _PARAM_TYPES if f != "contact_sensing")
+            self.ports(e, tuple(settings) + reads + ("contact_sensing",))
+        else:
+            self.ports(e, tuple(settings) + reads)
+        kwargs: dict[str, Any] = {}
+        for p in settings:
+            param = sig.parameters[p]
+            if e.get(p) is not None:
+                kwargs[p] = self.setting(e, p, param)
+            elif param.default is inspect.Parameter.empty:
+                raise self.fail(e, f"port {p} is required")
+        overrides = self.overrides(e, reads)
         node = cls(name=name, **kwargs)
         node.param_overrides = overrides
         return node

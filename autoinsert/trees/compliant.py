@@ -12,17 +12,19 @@ from __future__ import annotations
 
 import py_trees
 
-from ..skills import InsertionParams, PitchCornerContact
-from ..skills.compliant_seat import SeatCompliant
+from ..skills import InsertionParams, PitchCornerContact, SeatCompliant, for_sensing
 from .exploratory import guarded, phase
 
 __all__ = ["compliant_tree"]
 
 
 def compliant_tree(params: InsertionParams) -> py_trees.behaviour.Behaviour:
-    """Pitch a corner onto the floor (its height and tilt), then seat the plate compliantly."""
+    """Pitch a corner onto the floor (its height and tilt), then seat the plate compliantly: with the behaviours
+    for ``params.contact_sensing``."""
+    mode = params.contact_sensing
     placement = py_trees.composites.Sequence(
         "Compliant placement", memory=True,
-        children=[phase(PitchCornerContact(), params), phase(SeatCompliant(), params)],
+        children=[phase(for_sensing(PitchCornerContact, mode)(), params),
+                  phase(for_sensing(SeatCompliant, mode)(), params)],
     )
     return guarded("Insert (compliant)", placement, params)

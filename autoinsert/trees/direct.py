@@ -4,21 +4,23 @@ from __future__ import annotations
 
 import py_trees
 
-from ..skills import InsertionParams, VerifySeated
-from ..skills.direct import DirectInsert
+from ..skills import DirectInsert, InsertionParams, for_sensing
 from .exploratory import guarded
+from .phases import verify_seated
 from .guards import SimTimeout
 
 __all__ = ["direct_tree"]
 
 
 def direct_tree(params: InsertionParams) -> py_trees.behaviour.Behaviour:
+    """Lower, correct by the rule, verify: with the behaviours for ``params.contact_sensing``."""
+    insert, verify = for_sensing(DirectInsert, params.contact_sensing)(), verify_seated(params)
     placement = py_trees.composites.Sequence(
         "Direct placement",
         memory=True,
         children=[
-            SimTimeout("DirectInsert timeout", DirectInsert(), params.phase_timeout_s),
-            SimTimeout("VerifySeated timeout", VerifySeated(), params.phase_timeout_s),
+            SimTimeout(f"{insert.name} timeout", insert, params.phase_timeout_s),
+            SimTimeout(f"{verify.name} timeout", verify, params.phase_timeout_s),
         ],
     )
     return guarded("Insert (direct)", placement, params)

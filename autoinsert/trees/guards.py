@@ -41,10 +41,14 @@ class SimTimeout(py_trees.decorators.Timeout):
         self.clock.register_key(key=KEYS.FAILURE, access=Access.WRITE)
 
     def initialise(self) -> None:
+        """Called by py_trees on the tick the timeout starts (before its child's first tick): the deadline on
+        the robot's clock."""
         self.finish_time = float(_STORAGE[_T_KEY]) + self.duration
         self.feedback_message = ""
 
     def update(self) -> Status:
+        """Called by py_trees on every tick, after its child was ticked: past the deadline with the child still
+        running, the child is stopped and the timeout fails (``timeout``); else the child's status."""
         now = float(_STORAGE[_T_KEY])
         if self.decorated.status == Status.RUNNING and now > self.finish_time:
             self.feedback_message = f"timed out after {self.duration:g} s"
@@ -101,7 +105,8 @@ class BackOff(ArmSkill):
         self.bb.register_key(key=KEYS.SENSOR_OK, access=Access.READ)
 
     def initialise(self) -> None:
-        """Name what tripped (a guard leaves no word of its own), then lift."""
+        """Called by py_trees on the tick the back-off starts (the placement failed): name what tripped (a guard
+        leaves no word of its own), then command the lift."""
         if self.bb.get(KEYS.FORCE_N) is not None and float(self.bb.get(KEYS.FORCE_N)) >= self.params.force_limit_n:
             self.bb.set(KEYS.FAILURE, "force_limit")
         elif self.bb.get(KEYS.SENSOR_OK) is False:
@@ -118,11 +123,13 @@ class BackOff(ArmSkill):
                 self.arm.hold()
 
     def update(self) -> Status:
+        """Called by py_trees on every tick the back-off runs: success once the arm is up (or after 500 ticks)."""
         self.ticks += 1
         if (self.arm is not None and self.arm.at_goal()) or self.ticks > 500:
             return Status.SUCCESS
         return Status.RUNNING
 
     def terminate(self, new_status: Status) -> None:
+        """Called by py_trees when the back-off stops running (done, or interrupted): the arm holds."""
         if self.arm is not None and new_status is not Status.RUNNING:
             self.arm.hold()

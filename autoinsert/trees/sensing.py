@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from typing import TYPE_CHECKING
 
 import numpy as np
 import py_trees
@@ -22,6 +23,9 @@ from py_trees.common import Access
 
 from ..robot.arm import ArmSample
 from ..skills.context import KEYS, NAMESPACE, InsertionParams
+
+if TYPE_CHECKING:
+    from ..perception.records import ContactEstimate
 
 __all__ = ["Sensing", "ContactView"]
 
@@ -40,11 +44,11 @@ class ContactView:
         self._tool, self._belief, self._plate_in_tool = tool_pose, belief, plate_in_tool
         self._result: object = None
 
-    def computed(self) -> "ContactEstimate | None":  # noqa: F821
+    def computed(self) -> "ContactEstimate | None":
         """The estimate if a skill asked for it this tick, else None (observers must not pay for it)."""
         return self._result  # type: ignore[return-value]
 
-    def estimate(self) -> "ContactEstimate":  # noqa: F821
+    def estimate(self) -> "ContactEstimate":
         """The :class:`autoinsert.perception.records.ContactEstimate` of the averaged wrench (tool frame)."""
         if self._result is None:
             from ..perception.wrist import WristReading

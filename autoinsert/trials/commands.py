@@ -60,10 +60,7 @@ def add_trials(subparsers: Any) -> argparse.ArgumentParser:
                    help="run trial INDEX alone in this process (every sweep point) and compare with the store")
     p.add_argument("--no-progress", action="store_true", help="no progress bar or lines")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    from ..review.commands import add_trials_trace
-
-    add_trials_trace(p)
-    p.set_defaults(func=cmd_trials)
+    p.set_defaults(func=cmd_trials, after_campaign=None)
     return p
 
 
@@ -181,10 +178,8 @@ def cmd_trials(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:  # before the campaign loop took over Ctrl-C (starting up, connecting)
         print("autoinsert: interrupted while starting; the store has every trial finished so far", file=sys.stderr)
         return 130
-    if not run.interrupted:
-        from ..review.commands import trace_campaign_failures
-
-        trace_campaign_failures(args, cfg)
+    if not run.interrupted and args.after_campaign is not None:
+        args.after_campaign(args, cfg)  # the CLI's follow-up (review's --trace-failures), if it wired one
     s = dict(run.summary)
     if args.json:
         out = {key: s[key] for key in ("n", "successes", "success_rate", "wilson95", "failure_modes",

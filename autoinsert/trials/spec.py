@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from .. import backends
+
 __all__ = [
     "AXES",
     "DISTRIBUTIONS",
@@ -44,7 +46,7 @@ _LENGTH_UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6}
 _ANGLE_UNITS = {"rad": 1.0, "mrad": 1e-3, "deg": math.pi / 180.0}
 
 #: Simulator backends a trial can run on.
-SIMS: tuple[str, ...] = ("kinematic", "pybullet", "pybullet16")  # pybullet16: the testbed with 16-bit resolvers
+SIMS: tuple[str, ...] = backends.sim_names()  # the simulated backends and their variants (autoinsert.backends)
 #: Failure modes a failed trial reports (``TrialResult.failure_mode``).
 FAILURE_MODES: tuple[str, ...] = ("jammed", "wedged", "hung", "force_limit", "timeout", "lost_contact", "fault",
                                   "unreachable")

@@ -105,7 +105,8 @@ def _bad_logs(tmp_path, pose_csv, wrench_csv):
         ([write("few.csv", "\n".join([header] + rows[:12]) + "\n")], "12 rows; at least 30 are needed"),
         ([write("nan.csv", "\n".join([header, nan_row] + rows[1:]) + "\n")], "line 2: column x is nan"),
         ([write("deg.csv", "\n".join([header] + rows[1:] + [deg_row]) + "\n")], "are the angles in degrees?"),
-        ([write("mm.csv", "\n".join([header] + [",".join(r.split(",")[:7] + [str(float(v) * 1000) for v in r.split(",")[7:10]])
+        ([write("mm.csv", "\n".join([header] + [",".join(r.split(",")[:7] + [str(float(v) * 1000) for v in r.split(",")[7:10]]
+                                                       + r.split(",")[10:])
                                               for r in rows]) + "\n")], "millimetres?"),
         ([write("one.csv", "\n".join([header] + [rows[0]] * 40) + "\n")], "only 1 distinct joint configuration"),
         ([str(wrench_csv), "--kind", "pose"], "this is a wrench log"),

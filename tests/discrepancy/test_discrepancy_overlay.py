@@ -10,12 +10,12 @@ from autoinsert.discrepancy import (
     analyze,
     apply_to_model,
     load_overlay,
-    overlay_to_arm_errors,
     reading_corrections,
     save_overlay,
 )
-from autoinsert.discrepancy.overlay import overlay_payload_body, testbed_config, wrist_sensor_errors
+from autoinsert.discrepancy.overlay import overlay_payload_body, wrist_sensor_errors
 from autoinsert.robot import Kinematics, default_model
+from sims.overlay import overlay_to_arm_errors, testbed_config
 from sims.testbed import PybulletTestbed
 from sims.theodolite import sample_configurations
 from sims.true_arm import ArmErrors, true_model

@@ -2,7 +2,7 @@
 
 import pytest
 
-from autoinsert.perception.wrist_experiment import HungMassDesign, calibrate_wrist
+from sims.wrist_experiment import HungMassDesign, calibrate_wrist
 
 # A lighter experiment than the default (two masses, 20 readings per sample): about a second.
 SMALL_DESIGN = HungMassDesign(masses_kg=(15.0, 40.0), readings_per_sample=20, zero_readings=200)

@@ -1,28 +1,17 @@
 """The perception commands (``calibrate wrist``, ``bench contact``) and a small benchmark run."""
 
-import argparse
 import json
 
 import pytest
 
-from autoinsert.perception.commands import add_bench_contact, add_calibrate_wrist
-from autoinsert.perception.contact_bench import BenchConfig, run_benchmark
+from autoinsert.cli import build_parser
 from autoinsert.perception.wrist import WristCalibration
-
-
-def _parser() -> argparse.ArgumentParser:
-    """The wiring the lead adds to autoinsert.cli: ``calibrate wrist`` and ``bench contact``."""
-    p = argparse.ArgumentParser(prog="autoinsert")
-    sub = p.add_subparsers(dest="command", required=True)
-    cal = sub.add_parser("calibrate").add_subparsers(dest="calibrate_command", required=True)
-    add_calibrate_wrist(cal)
-    bench = sub.add_parser("bench").add_subparsers(dest="bench_command", required=True)
-    add_bench_contact(bench)
-    return p
+from sims.contact_bench import BenchConfig, run_benchmark
 
 
 def _run(argv):
-    args = _parser().parse_args(argv)
+    """``calibrate wrist`` is the CLI's own; ``bench contact`` comes from the pybullet backend's commands."""
+    args = build_parser().parse_args(argv)
     return args.func(args)
 
 
@@ -36,6 +25,7 @@ def test_calibrate_wrist_writes_a_versioned_file(tmp_path, capsys):
     assert report["payload"]["mass_kg"] == pytest.approx(18.0, abs=0.2)
     cal = WristCalibration.load(out)
     assert cal.fit.n_samples == report["n_samples"] and cal.payload is not None
+    assert report["provenance"]["source"] == "testbed" and cal.provenance.source == "testbed"
 
 
 def test_bench_contact_refuses_bad_calibrations(tmp_path, small_calibration):

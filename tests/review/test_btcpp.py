@@ -83,8 +83,9 @@ def test_exploratory_guards_retry_timeout() -> None:
     retries = tree.findall(".//RetryUntilSuccessful")
     assert retries and all(r.get("num_attempts") == "2" for r in retries)
     assert tree.find(".//AlwaysFailure").get("name") == "Abort"
-    for seq in tree.iter("Sequence"):
-        assert seq.get("name") in ("Exploratory placement", "Back off and abort")
+    for seq in tree.iter("Sequence"):  # a memory sequence: the placement, the abort, and the phases made of steps
+        assert seq.get("name") in ("Exploratory placement", "Back off and abort", "SquareToRailByTouches", "RotateIntoPlace",
+                                   "VerifySeated")
 
 
 def _below(limit: float, blackboard) -> bool:

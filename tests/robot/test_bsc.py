@@ -10,8 +10,7 @@ import pytest
 from autoinsert.robot import Kinematics, ModelError
 from autoinsert.robot import bsc as bsc_module
 from autoinsert.robot.bsc import BaseSensorControl, BSCGains, joint_axes_and_origins, joint_torques_from_base_wrench
-from autoinsert.robot.interface import RobotState
-from autoinsert.robot.joint_control import JointController
+from autoinsert.robot.interface import RobotState, ValveCommand
 from autoinsert.robot.pi import JointPI
 from sims.testbed import PybulletTestbed, TestbedConfig
 
@@ -132,9 +131,28 @@ def _state(q=Q_READY, wrench=(0.0, 0.0, -1000.0, 0.0, -700.0, 0.0)) -> RobotStat
     return RobotState(0.0, 0, np.asarray(q, float), np.asarray(wrench, float), np.zeros(8), True)
 
 
+def _drive_through_the_seam(ctrl, q_des, ticks=3):
+    """What every JointController user does: reset on a state, then step it; the valve voltages of each step."""
+    ctrl.reset(_state())
+    out = []
+    for _ in range(ticks):
+        cmd = ctrl.step(_state(), q_des)
+        assert type(cmd) is ValveCommand and len(cmd.dac_v) == 6
+        out.append(np.asarray(cmd.dac_v))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("make", [BaseSensorControl, JointPI])
+def test_either_controller_drives_only_the_joints_that_are_off_through_the_seam(make):
+    step = 2 * math.pi / 4096
+    v = _drive_through_the_seam(make(), Q_READY + np.array([0.0, 3 * step, 0.0, 0.0, 0.0, -3 * step]))
+    assert np.all(v[:, [0, 2, 3, 4]] == 0.0)  # joints at their set-points: closed valves
+    assert np.all(v[:, 1] > 0.0) and np.all(v[:, 5] < 0.0)  # the valve opens towards each error's sign
+    assert np.all(np.diff(v[:, 1]) > 0.0)  # the integrators wind on while the error stays
+
+
 def test_controller_seams():
     ctrl = BaseSensorControl()
-    assert isinstance(ctrl, JointController)
     with pytest.raises(RuntimeError, match="reset"):
         ctrl.step(_state(), Q_READY)
     with pytest.raises(ValueError, match="base wrench must be 6 finite"):

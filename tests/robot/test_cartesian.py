@@ -5,7 +5,8 @@ import pinocchio as pin
 import pytest
 
 from autoinsert.robot import ModelError
-from autoinsert.robot.cartesian import CartesianArm, PositionLayer, SlewLimits, TargetError, make_controller, slew_step
+from autoinsert.robot.arm import TargetError
+from autoinsert.robot.cartesian import PositionLayer, SlewLimits, make_controller, slew_step
 from autoinsert.robot.ik import rpy_matrix
 from sims.testbed import PybulletTestbed, TestbedConfig
 
@@ -47,10 +48,6 @@ def layer():
     pl.start()
     yield pl
     tb.shutdown()
-
-
-def test_layer_is_a_cartesian_arm(layer):
-    assert isinstance(layer, CartesianArm)
 
 
 def test_unreachable_target_is_refused_before_any_motion(layer):

@@ -135,9 +135,9 @@ class PlateWorld:
 
     def points(self, tool: Pose) -> np.ndarray:
         """The plate's box vertices (handle excluded) in the believed frame."""
-        from autoinsert.skills.context import _plate_geometry
+        from autoinsert.skills.geometry import plate_solid
 
-        V, _, _ = _plate_geometry(self.rec)
+        V, _, _ = plate_solid(self.rec)
         P = self.plate(tool)
         return V @ P[:3, :3].T + P[:3, 3]
 
@@ -148,7 +148,7 @@ class PlateWorld:
     def tilted(self, params: InsertionParams, inset_x: float, inset_y: float, height: float = 0.0) -> Pose:
         """The tool pose with the plate tilted as the exploratory tree tilts it (``params``' roll, pitch and yaw
         bias), its low corner ``height`` above the believed floor, inset from the believed -x and -y rails."""
-        from autoinsert.skills.pitch_corner import tilted_plate_pose
+        from autoinsert.skills.geometry import tilted_plate_pose
 
         ox, oy = self.rec.opening_m
         corner = np.array([-ox / 2 + inset_x, -oy / 2 + inset_y, height])
@@ -211,12 +211,13 @@ class PlateWorld:
 def run_skill(skill: py_trees.behaviour.Behaviour, arm: ScriptedArm, world: PlateWorld,
               params: InsertionParams | None = None, max_ticks: int = 20000,
               belief: Pose | None = None) -> tuple[Status, Sensing, int]:
-    """Tick ``skill`` on ``arm`` until it succeeds or fails; returns (status, sensing, ticks)."""
+    """Tick ``skill`` (a behaviour or a phase's sub-tree) on ``arm`` until it succeeds or fails; returns (status,
+    sensing, ticks)."""
     params = params or tracking_params()
     py_trees.blackboard.Blackboard.clear()
     sensing = Sensing(params, world.B if belief is None else belief)
     sensing.ingest(arm.start())
-    skill.setup(arm=arm, receptacle=world.rec, params=params)
+    py_trees.trees.setup(skill, arm=arm, receptacle=world.rec, params=params)  # a skill, or a phase's sub-tree
     for k in range(max_ticks):
         skill.tick_once()
         if skill.status is not Status.RUNNING:

@@ -3,10 +3,12 @@
 import math
 
 import numpy as np
+import pytest
 
 from autoinsert.fixture import ReceptacleGeometry
 from autoinsert.robot.compliance import STIFF
 from autoinsert.skills.compliant_seat import SeatCompliant
+from autoinsert.skills.context import backend_params
 from autoinsert.trees import build_tree
 
 
@@ -38,14 +40,18 @@ def test_phases_ask_for_the_compliance_the_docstring_describes():
     assert all(level.soft) and level.frame_in_tool is None  # free tilt about the plate's centre
 
 
-def test_compliant_tree_runs_its_phases_under_the_guards():
-    root = build_tree("compliant")
+@pytest.mark.parametrize("sim, pitch, seat", [
+    ("kinematic", "PitchCornerContact", "SeatCompliant"),
+    ("pybullet", "PitchCornerContactByForce", "SeatCompliantByForce"),
+])
+def test_compliant_tree_runs_its_phases_under_the_guards(sim, pitch, seat):
+    root = build_tree("compliant", backend_params(sim))
     nodes = {n.name: n for n in root.iterate()}
     ancestors = []
-    node = nodes["SeatCompliant"]
+    node = nodes[seat]
     while node.parent is not None:
         node = node.parent
         ancestors.append(node.name)
     assert {"Force < 400 N", "Sensors sane", "Within workspace and joint limits", "Total time"} <= set(ancestors)
     sequence = nodes["Compliant placement"]
-    assert [c.children[0].name for c in sequence.children] == ["PitchCornerContact", "SeatCompliant"]
+    assert [c.children[0].name for c in sequence.children] == [pitch, seat]

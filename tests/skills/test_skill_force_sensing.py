@@ -16,8 +16,9 @@ import pytest
 from arm_doubles import PlateWorld, StiffArm, belief, run_skill
 from py_trees.common import Status
 
-from autoinsert.skills import InsertionParams, PitchCornerContact, SlideToRail, SquareToRail
+from autoinsert.skills import InsertionParams, PitchCornerContactByForce, SlideToRailByForce
 from autoinsert.skills.context import edge_heading, extreme_below, points_below, rotation_about
+from autoinsert.trees.phases import square_to_rail
 
 FORCE = InsertionParams(average_window=1, pushed_ticks=2)  # the double has no noise: decide on each reading
 DEG = math.pi / 180
@@ -39,7 +40,7 @@ def test_slide_finds_the_rail_by_its_push_hovering_over_the_floor_and_backs_off(
     world.floor_and_rails(0.0, rails=((axis, -1.0, face),))
     arm = StiffArm(_tilted(world, 0.030, 0.030, height=0.0005), world.push, world)
     B0 = world.B.copy()
-    status, _, _ = run_skill(SlideToRail(axis), arm, world, params=FORCE)
+    status, _, _ = run_skill(SlideToRailByForce(axis), arm, world, params=FORCE)
     assert status is Status.SUCCESS
     shift = np.zeros(3)
     shift[axis] = offset
@@ -57,7 +58,7 @@ def test_floor_touched_with_three_corners_levels_the_plate_truly(error):
     world.floor_and_rails(0.0)
     E = _error(*error)
     arm = StiffArm(world.tool(np.eye(4) @ _lift(0.06)), world.push, world, orientation_error=E)
-    status, _, _ = run_skill(PitchCornerContact(), arm, world, params=FORCE, max_ticks=60000)
+    status, _, _ = run_skill(PitchCornerContactByForce(), arm, world, params=FORCE, max_ticks=60000)
     assert status is Status.SUCCESS
     # command the plate level in the new belief: the true plate is level (the arm's error is absorbed)
     B = belief()
@@ -97,7 +98,7 @@ def test_rail_heading_from_two_parts_of_the_face_squares_the_plate_truly(rail_de
     E4[:3, :3] = E
     start = _tilted(world, 0.020, 0.040, height=FORCE.slide_hover_m) @ np.linalg.inv(E4)
     arm = StiffArm(start, push, world, orientation_error=E)
-    status, _, _ = run_skill(SquareToRail(), arm, world, params=FORCE, max_ticks=60000)
+    status, _, _ = run_skill(square_to_rail(FORCE), arm, world, params=FORCE, max_ticks=60000)
     assert status is Status.SUCCESS
     B = belief()
     tool = B @ _lift(0.05) @ np.linalg.inv(world.rec.plate.plate_in_tool())

@@ -1,4 +1,5 @@
-"""SlideToRail and VerifySeated against scripted rails: where the rail is believed to be, when the plate is in."""
+"""SlideToRail and the VerifySeated phase against scripted rails: where the rail is believed to be, when the plate is
+in."""
 
 
 import numpy as np
@@ -6,8 +7,9 @@ import pytest
 from arm_doubles import PlateWorld, ScriptedArm, belief, failure_mode, run_skill, tracking_params
 from py_trees.common import Status
 
-from autoinsert.skills import SlideToRail, VerifySeated
+from autoinsert.skills import SlideToRail
 from autoinsert.skills.context import extreme_below
+from autoinsert.trees.phases import verify_seated
 
 
 def _tilted_on_floor(world: PlateWorld, inset_x: float, inset_y: float) -> np.ndarray:
@@ -67,7 +69,7 @@ def test_verify_succeeds_in_the_receptacle_and_returns_home():
     constrain, wrench = world.floor_and_rails(0.0, rails=_rails(world))
     home = _flat(world, x=-c / 2, y=-c / 2)  # in the rails' corner, as RotateIntoPlace leaves it
     arm = ScriptedArm(home, constrain, wrench)
-    status, _, _ = run_skill(VerifySeated(), arm, world)
+    status, _, _ = run_skill(verify_seated(tracking_params()), arm, world)
     assert status is Status.SUCCESS
     np.testing.assert_allclose(arm.pose, home, atol=1e-9)
     xs = [world.plate(T)[0, 3] for T in arm.commands]
@@ -79,7 +81,7 @@ def test_verify_fails_hung_when_no_rail_is_met():
     constrain, wrench = world.floor_and_rails(0.0)  # on a floor, but nothing around it: not in the receptacle
     arm = ScriptedArm(_flat(world), constrain, wrench)
     p = tracking_params()
-    status, _, _ = run_skill(VerifySeated(), arm, world, params=p)
+    status, _, _ = run_skill(verify_seated(p), arm, world, params=p)
     assert status is Status.FAILURE and failure_mode() == "hung"
     travel = max(world.plate(T)[0, 3] for T in arm.commands)
     assert travel == pytest.approx(world.rec.clearance_m + p.probe_m, abs=2e-4)  # it stopped at the probe limit
@@ -89,5 +91,5 @@ def test_verify_fails_hung_when_the_plate_is_not_down():
     world = PlateWorld()
     constrain, wrench = world.floor_and_rails(0.025)  # resting flat on something 25 mm up: the rail tops
     arm = ScriptedArm(_flat(world, z=0.025), constrain, wrench)
-    status, _, ticks = run_skill(VerifySeated(), arm, world)
+    status, _, ticks = run_skill(verify_seated(tracking_params()), arm, world)
     assert status is Status.FAILURE and failure_mode() == "hung" and ticks < 5

@@ -3,6 +3,7 @@ every problem is one sentence naming the file, the line and the node."""
 
 import json
 import re
+from pathlib import Path
 
 import pytest
 
@@ -27,12 +28,31 @@ def _export(name: str, tmp_path, params=KIN):
     return path
 
 
-@pytest.mark.parametrize("name", ["exploratory", "direct"])
-def test_export_then_import_gives_the_same_tree(name, tmp_path) -> None:
-    path = _export(name, tmp_path, backend_params("pybullet"))
-    # imported over other defaults: the file's own values win, node for node
-    assert _shape(load_btcpp_tree(path, KIN), KIN) == _shape(build_tree(name, backend_params("pybullet")),
-                                                               backend_params("pybullet"))
+@pytest.mark.parametrize("name", ["exploratory", "direct", "compliant"])
+@pytest.mark.parametrize("sim, other", [("pybullet", "kinematic"), ("kinematic", "pybullet")])
+def test_export_then_import_gives_the_same_tree(name, sim, other, tmp_path) -> None:
+    path = _export(name, tmp_path, backend_params(sim))
+    # imported over another backend's defaults: the file's own behaviours and values win, node for node
+    assert _shape(load_btcpp_tree(path, backend_params(other)), backend_params(other)) == \
+        _shape(build_tree(name, backend_params(sim)), backend_params(sim))
+
+
+def test_the_steps_of_an_imported_phase_share_its_context(tmp_path) -> None:
+    root = load_btcpp_tree(_export("exploratory", tmp_path, backend_params("pybullet")), KIN)
+    for phase in ("SquareToRailByTouches", "RotateIntoPlace", "VerifySeated"):
+        node = next(n for n in root.iterate() if n.name == phase)
+        assert len({id(c.context) for c in node.children}) == 1, phase
+
+
+@pytest.mark.parametrize("params", [backend_params("pybullet"), KIN], ids=["pybullet", "kinematic"])
+def test_a_file_written_before_the_sensing_modes_were_tree_structure_still_loads(params) -> None:
+    # exported on 2026-12-17: every skill with a contact_sensing="force" port, RotateIntoPlace and VerifySeated
+    # one action each; it is the force-only tree the builder makes now, whatever the defaults it is loaded over
+    path = Path(__file__).parent.parent / "data" / "btcpp-4.10" / "exploratory.input.xml"
+    old = [(n.cls, n.kind, n.children, n.memory, n.params) for n in describe_tree(load_btcpp_tree(path, params), params)]
+    force = backend_params("pybullet")
+    new = [(n.cls, n.kind, n.children, n.memory, n.params) for n in describe_tree(build_tree("exploratory", force), force)]
+    assert old == new
 
 
 def test_an_edited_tree_runs_as_edited(tmp_path, capsys) -> None:
@@ -74,10 +94,12 @@ def test_sub_trees_are_inlined(tmp_path) -> None:
 @pytest.mark.parametrize("edit, message", [
     (lambda t: t.replace("<SquareToRail ", '<SquareToRails ', 1).replace("</SquareToRail>", "</SquareToRails>"),
      r"\.xml:\d+: SquareToRails 'SquareToRail': unknown node ID 'SquareToRails'; known: BackOff, "),
-    (lambda t: re.sub(r'(<SquareToRail name="SquareToRail") slide_speed_m_s="[^"]*"', r'\1 slide_speed_m_s="fast"', t),
-     r"\.xml:\d+: SquareToRail 'SquareToRail': port slide_speed_m_s: expected a number, got 'fast'"),
-    (lambda t: re.sub(r'(<SquareToRail name="SquareToRail") slide_speed_m_s="[^"]*"', r'\1 slide_speed_m_s="9"', t),
-     r"SquareToRail 'SquareToRail': InsertionParams.slide_speed_m_s: expected a number in \[0.0001, 0.1\], got 9.0"),
+    (lambda t: re.sub(r'(<SquareToRail name="SquareToRail") rotate_speed_deg_s="[^"]*"', r'\1 rotate_speed_deg_s="fast"',
+                      t),
+     r"\.xml:\d+: SquareToRail 'SquareToRail': port rotate_speed_deg_s: expected a number, got 'fast'"),
+    (lambda t: re.sub(r'(<SquareToRail name="SquareToRail") rotate_speed_deg_s="[^"]*"', r'\1 rotate_speed_deg_s="99"',
+                      t),
+     r"SquareToRail 'SquareToRail': InsertionParams.rotate_speed_deg_s: expected a number in \[0.01, 10\], got 99.0"),
     (lambda t: re.sub(r'(name="PitchCornerContact timeout") msec="\d+"', r'\1 msec="soon"', t),
      r"Timeout 'PitchCornerContact timeout': port msec: expected an integer, got 'soon'"),
     (lambda t: t.replace('<SensorOk name="Sensors sane?"', '<SensorOk name="Sensors sane?" gain="2"'),

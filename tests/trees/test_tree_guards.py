@@ -60,9 +60,10 @@ def test_sim_timeout_runs_on_the_blackboard_clock_not_the_wall_clock():
     assert clock.get(KEYS.FAILURE) == "timeout"
 
 
-@pytest.mark.parametrize("tree", ["exploratory", "direct"])
-def test_every_skill_runs_under_the_guards_and_a_timeout(tree):
-    root = build_tree(tree, InsertionParams())
+@pytest.mark.parametrize("tree", ["exploratory", "direct", "compliant"])
+@pytest.mark.parametrize("sensing", ["force", "motion+force"])
+def test_every_skill_runs_under_the_guards_and_a_timeout(tree, sensing):
+    root = build_tree(tree, InsertionParams(contact_sensing=sensing))
     skills = [n for n in root.iterate() if isinstance(n, ArmSkill) and n.name != "BackOff"]
     assert skills
     for s in skills:
@@ -71,7 +72,9 @@ def test_every_skill_runs_under_the_guards_and_a_timeout(tree):
             chain.append(n)
             n = n.parent
         names = [c.name for c in chain]
-        assert any(isinstance(c, SimTimeout) and c.name.startswith(s.name) for c in chain), names
+        # the phase's own timeout: named after the skill, or after the phase (a sequence of steps) it is part of
+        owners = {f"{o} timeout" for o in [s.name] + [c.name for c in chain if isinstance(c, py_trees.composites.Sequence)]}
+        assert any(isinstance(c, SimTimeout) and c.name in owners for c in chain), names
         assert "Total time" in names and "Sensors sane" in names and "Within workspace and joint limits" in names
         assert any(nm.startswith("Force < ") for nm in names)
 
@@ -109,7 +112,7 @@ class _LimitedArm(StaticArm):
         self.refusals = 0
 
     def command(self, target):
-        from autoinsert.robot.cartesian import TargetError
+        from autoinsert.robot.arm import TargetError
         if target[2, 3] < self.floor_z:
             self.refusals += 1
             raise TargetError("target pose is out of reach: joint 4 (j4_wrist_pitch) at its lower limit -90 deg")

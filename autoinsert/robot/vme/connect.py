@@ -8,7 +8,10 @@
   base of the ADC board, default 0x1000), ``byteorder`` (big).
 
 Options common to both: ``rt=0`` (a lock-step emulator only: no real-time
-pacing, run as fast as the emulator steps), ``fifo=PRIO`` (ask for SCHED_FIFO).
+pacing, run as fast as the emulator steps), ``fifo=PRIO`` (the SCHED_FIFO
+priority the real-time loop asks for; default :data:`DEFAULT_FIFO_PRIORITY`,
+``fifo=0`` asks for none). Where the policy is refused the loop runs on and
+its report's ``sched`` says so (``run --robot vme`` prints a warning).
 """
 
 from __future__ import annotations
@@ -22,7 +25,9 @@ from .link import VmeLink
 from .pmac import PmacLayout
 from .rt_loop import RtLoop
 
-__all__ = ["open_link", "open_robot", "LINK_SCHEMES"]
+__all__ = ["open_link", "open_robot", "link_kind", "LINK_SCHEMES", "DEFAULT_FIFO_PRIORITY"]
+
+DEFAULT_FIFO_PRIORITY = 80
 
 LINK_SCHEMES = ("tcp", "vme")
 _KNOWN = {"timeout_ms", "pmac", "adc", "byteorder", "rt", "fifo"}
@@ -45,6 +50,12 @@ def _int(url: str, name: str, text: str) -> int:
         return int(text, 0)
     except ValueError:
         raise ValueError(f"link URL {url!r}: option {name}={text!r} is not an integer") from None
+
+
+def link_kind(url: str) -> str:
+    """``emulator`` for a ``tcp://`` link, ``hardware`` for ``vme://`` (ValueError for any other URL)."""
+    parts, _ = _options(url)
+    return "emulator" if parts.scheme == "tcp" else "hardware"
 
 
 def open_link(url: str) -> VmeLink:
@@ -80,7 +91,8 @@ def open_robot(url: str, config: VmeConfig | None = None, **kw: Any) -> VmeRobot
         rt = opts.get("rt", "1") not in ("0", "false", "no")
         if "loop" not in kw:
             if rt:
-                fifo = _int(url, "fifo", opts["fifo"]) if "fifo" in opts else None
+                fifo: int | None = _int(url, "fifo", opts["fifo"]) if "fifo" in opts else DEFAULT_FIFO_PRIORITY
+                fifo = fifo or None  # fifo=0: do not ask
                 from ..model import default_model
 
                 period = (kw.get("model") or default_model()).period_s

@@ -20,6 +20,12 @@ SYNC      0x11   lock-step only: let one control period of the emulated world
 BYE       0x12   polite close.
 TRUTH     0x20   observer only: simulation truth as JSON, for judging a run;
                  never available to the controller role.
+STAGE     0x21   observer only: ``value`` bytes of JSON follow the frame, a
+                 command that does to the emulated rig what a person does to
+                 the real one (place the receptacle, hang a mass, sight the
+                 tool with the theodolites); the reply's ``value`` is the
+                 length of the JSON answer that follows it. A refused command
+                 answers ``REFUSED`` with the reason as its JSON ``error``.
 ========  =====  ================================================================
 
 Each READ or WRITE is one VME transfer. ``transact`` sends a batch in one
@@ -29,6 +35,7 @@ transfer; the order, and therefore the bus semantics, are unchanged.
 
 from __future__ import annotations
 
+import json
 import socket
 import struct
 from typing import Any, Sequence
@@ -45,6 +52,7 @@ __all__ = [
     "OP_SYNC",
     "OP_BYE",
     "OP_TRUTH",
+    "OP_STAGE",
     "ROLE_CONTROLLER",
     "ROLE_OBSERVER",
     "FLAG_LOCKSTEP",
@@ -62,6 +70,7 @@ OP_HELLO = 0x10
 OP_SYNC = 0x11
 OP_BYE = 0x12
 OP_TRUTH = 0x20
+OP_STAGE = 0x21
 ROLE_CONTROLLER = 0
 ROLE_OBSERVER = 1
 FLAG_LOCKSTEP = 0x01
@@ -177,11 +186,24 @@ class TcpLink:
 
     def truth(self) -> dict[str, Any]:
         """Observer role only: the emulator's simulation truth (for judging a run, never for control)."""
-        import json
-
         status, _, length = self._call(REQUEST.pack(OP_TRUTH, 0, 0, 0), 1, self.sync_timeout_s)[0]
         if status != Status.OK:
             raise VmeError(status, f"the emulator at {self.url} gives truth to observers only (status {status})")
+        return self._json_reply(length)
+
+    def stage(self, command: dict[str, Any]) -> dict[str, Any]:
+        """Observer role only: a staging command (see the module docstring); its JSON answer."""
+        body = json.dumps(command).encode()
+        if len(body) > 0xFFFF:
+            raise ValueError("a staging command must be under 64 KiB of JSON")
+        status, _, length = self._call(REQUEST.pack(OP_STAGE, 0, len(body), 0) + body, 1, self.sync_timeout_s * 6)[0]
+        answer = self._json_reply(length)
+        if status != Status.OK:
+            raise VmeError(status, f"the emulator at {self.url} refused {command.get('op')!r}: "
+                           f"{answer.get('error', 'observers only')}")
+        return answer
+
+    def _json_reply(self, length: int) -> dict[str, Any]:
         sock = self._sock
         assert sock is not None
         data = bytearray()

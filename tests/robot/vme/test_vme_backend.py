@@ -6,14 +6,15 @@ import numpy as np
 import pytest
 
 from autoinsert.robot.cartesian import PositionLayer
-from autoinsert.robot.interface import Lifecycle, RobotInterface, ValveCommand
+from autoinsert.robot.interface import Lifecycle, LifecycleError, ValveCommand
 from autoinsert.robot.vme import VmeConfig, VmeError, open_robot
 from autoinsert.robot.vme.adc import AdcLayout
 from autoinsert.robot.vme.link import AddressSpace, Status
 from autoinsert.robot.vme.rt_loop import RtLoop
 from autoinsert.robot.vme.tcp import ROLE_OBSERVER, TcpLink, parse_tcp_url
 from sims.testbed import TestbedConfig
-from sims.vme_emulator import EmulatorConfig, EmulatorServer, VmeEmulator, observer_judge, running_emulator
+from autoinsert.robot.vme.observer import observer_judge
+from sims.vme_emulator import EmulatorConfig, EmulatorServer, VmeEmulator, running_emulator
 
 
 def _emulator(**kw):
@@ -62,10 +63,28 @@ def _assert_failed_safe(srv, robot, state, fault):
     assert robot.ignored_writes == 1
 
 
-def test_vme_robot_is_a_robot_interface(rig):
-    _, robot = rig
-    assert isinstance(robot, RobotInterface)
-    assert robot.period_s == pytest.approx(0.01)
+def test_vme_robot_follows_the_robot_interface_lifecycle_and_reads_the_arm(rig):
+    srv, robot = rig
+    assert robot.lifecycle is Lifecycle.ACTIVE and robot.period_s == pytest.approx(0.01)
+    s1, s2 = robot.read(), robot.read()
+    assert (s1.tick, s2.tick) == (1, 2) and s2.t_s == pytest.approx(0.02)
+    assert s2.hydraulics_on is True and s2.faults == ()
+    counts = s2.q_rad / (2 * np.pi / 4096)
+    np.testing.assert_allclose(counts, np.round(counts), atol=1e-6)  # whole resolver counts
+    np.testing.assert_allclose(s2.q_rad, srv.emulator.testbed.truth().q_rad, atol=0.05)
+    assert -1300 < s2.base_wrench[2] < -1000  # the arm's weight on the base sensor
+    assert len(s2.wrist_bridges_v) == 8
+    robot.deactivate()
+    assert robot.lifecycle is Lifecycle.INACTIVE
+    assert robot.read().hydraulics_on is False  # deactivating drops the solenoid; reading goes on
+    with pytest.raises(LifecycleError, match=r"write\(\) needs state active, not 'inactive'"):
+        robot.write(ValveCommand((0.0,) * 6))
+    with pytest.raises(LifecycleError, match="cannot deactivate from state 'inactive'"):
+        robot.deactivate()
+    robot.activate()
+    assert robot.lifecycle is Lifecycle.ACTIVE and robot.read().hydraulics_on is True
+    robot.set_hydraulics(False)
+    assert robot.read().hydraulics_on is False
 
 
 def test_position_layer_moves_the_emulated_arm_through_the_registers(rig):
@@ -388,13 +407,20 @@ def test_rt_loop_keeps_absolute_deadlines_and_counts_misses():
 
 def test_rt_loop_keeps_gc_out_and_restores_it():
     import gc
+    import os
 
     assert gc.isenabled()
+    policy = os.sched_getscheduler(0)
     loop = RtLoop(0.001, fifo_priority=10)
     loop.start()
     assert not gc.isenabled()
     for _ in range(5):
         loop.wait()
-    assert loop.sched.startswith("SCHED_FIFO") or "not permitted" in loop.sched or "SCHED_OTHER" in loop.sched
+    if os.sched_getscheduler(0) == os.SCHED_FIFO:  # the OS let it: the process runs FIFO at the asked priority
+        assert loop.sched == "SCHED_FIFO 10" and os.sched_getparam(0).sched_priority == 10
+    else:  # refused (no CAP_SYS_NICE / RLIMIT_RTPRIO): said so, and the process's policy was left alone
+        assert loop.sched == "SCHED_OTHER (SCHED_FIFO not permitted)"
+        assert os.sched_getscheduler(0) == policy
     loop.stop()
     assert gc.isenabled() and loop.sched == "SCHED_OTHER"
+    assert os.sched_getscheduler(0) == policy  # restored

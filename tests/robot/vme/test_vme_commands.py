@@ -1,6 +1,5 @@
 """``hw emulate`` as a separate process, a controller run through it, ``hw probe``, and bad input."""
 
-import argparse
 import json
 import subprocess
 import sys
@@ -10,27 +9,16 @@ import pytest
 
 from autoinsert.robot.cartesian import PositionLayer
 from autoinsert.robot.vme import open_robot
-from autoinsert.robot.vme.commands import add_hw
-
-HW = """
-import argparse, sys
-from autoinsert.robot.vme.commands import add_hw
-p = argparse.ArgumentParser(prog="autoinsert")
-add_hw(p.add_subparsers(dest="command", required=True))
-args = p.parse_args(sys.argv[1:])
-sys.exit(args.func(args))
-"""
-
+from autoinsert.cli import build_parser
 
 def _parser():
-    p = argparse.ArgumentParser(prog="autoinsert")
-    add_hw(p.add_subparsers(dest="command", required=True))
-    return p
+    return build_parser()  # hw probe/theodolite are the CLI's own; hw emulate comes from the pybullet backend
 
 
 @pytest.fixture
 def emulator_process():
-    proc = subprocess.Popen([sys.executable, "-c", HW, "hw", "emulate", "--port", "0", "--once", "--seed", "4"],
+    proc = subprocess.Popen([sys.executable, "-m", "autoinsert.cli", "hw", "emulate", "--port", "0", "--once",
+                             "--seed", "4"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         url = proc.stdout.readline().strip()
@@ -86,15 +74,35 @@ def test_bad_input_is_a_value_error_with_a_sentence(argv, message):
         args.func(args)
 
 
-def test_autoinsert_run_drives_an_insertion_through_the_register_path(emulator_process, capsys):
-    """`autoinsert run TREE --robot vme --link tcp://...`: the same tree and BSC+GEC layer, over the emulator."""
+@pytest.fixture(scope="module")
+def sim_calibration_files(tmp_path_factory):
+    """The testbed's own calibrations (identified on the simulator, and recorded so), as files."""
+    from sims.testbed_arm import default_gec, default_wrist_calibration
+
+    d = tmp_path_factory.mktemp("simcal")
+    default_wrist_calibration().save(d / "wrist.json")
+    default_gec().save(d / "gec.json")
+    return str(d / "wrist.json"), str(d / "gec.json")
+
+
+def test_autoinsert_run_drives_an_insertion_through_the_register_path(emulator_process, sim_calibration_files, capsys):
+    """`autoinsert run TREE --robot vme --link tcp://...`: the same tree and BSC+GEC layer, over the emulator (with
+    the simulator's calibrations, which an emulator run takes only when told to)."""
     from autoinsert.cli import main
 
     proc, url = emulator_process
-    assert main(["run", "exploratory", "--robot", "vme", "--link", url + "?rt=0", "--json"]) == 0
+    wrist, gec = sim_calibration_files
+    assert main(["run", "exploratory", "--robot", "vme", "--link", url + "?rt=0", "--wrist", wrist, "--gec", gec,
+                 "--allow-sim-calibration", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
+    assert out["verified_by"] == ["the tree's VerifySeated", "the emulator's truth"] and out["fault"] is None
     assert out["ticks"] > 50 and out["sim_time_s"] > 0.5  # it ran through the link, tick by tick
     assert out["transfers_per_tick_max"] <= 50
-    assert out["success"] == (out["failure_mode"] is None)
-    assert out["peak_force_n"] < out["force_limit_n"]
+    # seeded (emulator seed 4): the tree finds the floor and rails but cannot seat the plate on this testbed
+    # (README: the arm cannot place it to the 1 mm clearance) and gives up with the plate on a rail's edge
+    assert out["success"] is False and out["tree_status"] == "FAILURE"
+    assert out["failure_mode"] == "hung"
+    assert out["detail"].startswith("tree failed (hung); truth: a corner is")
+    assert 8000 <= out["ticks"] <= 10500  # measured 9101 (91.5 s): a whole search, ended long before the timeout
+    assert out["peak_force_n"] < out["force_limit_n"] == 400.0
     assert proc.wait(timeout=30) == 0

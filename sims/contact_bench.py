@@ -126,7 +126,7 @@ class _World:
         import pybullet as pb
 
         from autoinsert.robot.urdf import Box
-        from sims.testbed import static_boxes
+        from .testbed import static_boxes
 
         self.pb = pb
         self.rec = receptacle
@@ -224,7 +224,7 @@ def _location(plate: Any, T_PR: np.ndarray, points_r: np.ndarray, multi: bool) -
     """A label for where the (first) contact is on the plate: corner, edge, tube underside, handle, face."""
     if multi:
         return "multi"
-    from .contact import boxes_in_frame
+    from autoinsert.perception.contact import boxes_in_frame
 
     p = T_PR[:3, :3] @ points_r[0] + T_PR[:3, 3]
     boxes = boxes_in_frame(plate.boxes_in_plate())
@@ -407,7 +407,7 @@ def _bisect_probe(world: _World, probe_at: Any, lo: float, hi: float) -> float |
 
 def _probe_cases(world: _World, plate: Any, n: int, rng: np.random.Generator) -> list[ContactCase]:
     """A probe cube's vertex pressed into sampled points of chosen faces (and edges) of a hovering plate."""
-    from .contact import boxes_in_frame
+    from autoinsert.perception.contact import boxes_in_frame
 
     boxes = {b.name: b for b in boxes_in_frame(plate.boxes_in_plate())}
     targets = [  # (box, axis, sign, second (axis, sign) for an edge or None, label)
@@ -473,12 +473,12 @@ class _Rig:
     def __init__(self, receptacle: Any, calibration: Any, seed: int, gec: Any | None = None) -> None:
         from autoinsert.robot.kinematics import Kinematics
         from autoinsert.robot.model import default_model
-        from sims.sensors import WristBridgeModel
-        from sims.testbed import PybulletTestbed, TestbedConfig, payload_for
-        from sims.true_arm import true_model
+        from .sensors import WristBridgeModel
+        from .testbed import PybulletTestbed, TestbedConfig, payload_for
+        from .true_arm import true_model
 
-        from .contact import ContactEstimator, plate_in_sensor
-        from .wrist import GravityCompensator
+        from autoinsert.perception.contact import ContactEstimator, plate_in_sensor
+        from autoinsert.perception.wrist import GravityCompensator
 
         model = default_model()
         cfg = TestbedConfig(model=model, receptacle=None, payload="plate", seed=seed)
@@ -520,7 +520,7 @@ class _Rig:
 
     def believed_plate_in_receptacle(self, q_meas: np.ndarray) -> np.ndarray:
         """Where the controller believes the plate is: nominal kinematics, or GEC position + tilt from gravity."""
-        from .contact import believed_plate_pose
+        from autoinsert.perception.contact import believed_plate_pose
 
         p = self.kin.frame_pose(q_meas, "tool")
         T = np.eye(4)
@@ -539,7 +539,7 @@ class _Rig:
 def default_gec(seed: int = 0) -> Any:
     """The project's GEC model (order 2) fitted to a simulated 400-pose theodolite log of the testbed arm."""
     from autoinsert.robot.gec import fit_gec
-    from sims.theodolite import sample_configurations, theodolite_log
+    from .theodolite import sample_configurations, theodolite_log
 
     rng = np.random.default_rng(2024 + seed)
     q = sample_configurations(400, rng)
@@ -569,7 +569,7 @@ def _forces(case: ContactCase, total_n: float, mu: float, rng: np.random.Generat
 
 def _face_distance(plate_boxes: Any, face: str, p: np.ndarray) -> float:
     """Distance from ``p`` (P) to the rectangle of the named face."""
-    from .contact import face_name
+    from autoinsert.perception.contact import face_name
 
     for b in plate_boxes:
         for axis in range(3):
@@ -640,7 +640,7 @@ def run_benchmark(cfg: BenchConfig | None = None, *, calibration: Any | None = N
     """Run the sweep; returns the headline figures, the per-condition table and how they were made."""
     from autoinsert.fixture import ReceptacleGeometry
 
-    from .contact import boxes_in_frame
+    from autoinsert.perception.contact import boxes_in_frame
     from .wrist_experiment import calibrate_wrist
 
     cfg = cfg or BenchConfig()

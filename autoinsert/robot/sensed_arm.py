@@ -1,0 +1,101 @@
+"""The Cartesian seam over any robot interface: the position layer plus the calibrated wrist sensor.
+
+:class:`SensedArm` is what the skills command on the pybullet testbed, the
+VME emulator and the real Titan II alike: it uses only ``robot.read()`` and
+``robot.write()`` through the :class:`~autoinsert.robot.cartesian.PositionLayer`
+(resolvers, base sensor, servovalves) and turns the eight wrist bridge volts
+into the contact wrench with the calibrations it is given:
+
+- a :class:`~autoinsert.perception.wrist.WristCalibration` (hung-mass fit and
+  the identified payload) from ``autoinsert calibrate wrist``;
+- a :class:`~autoinsert.robot.gec.GECModel` from ``autoinsert calibrate gec``.
+
+Both are passed in explicitly: where they were identified (the testbed, the
+emulator or the arm) is the caller's concern, recorded in each file's
+provenance. The wrist reading is zeroed against free-space readings taken at
+:meth:`SensedArm.start`, before any contact.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..fixture import PlateGeometry
+from ..perception.wrist import GravityCompensator, WristCalibration, tool_in_sensor
+from .arm import ArmSample
+from .cartesian import PositionLayer
+from .compliance import Admittance, Compliance
+from .gec import GECModel
+from .interface import RobotInterface, RobotState
+from .model import ModelError, NominalModel
+
+__all__ = ["SensedArm", "REFERENCE_READINGS"]
+
+REFERENCE_READINGS = 50  # free-space wrist readings averaged into the zero at start()
+
+
+class SensedArm:
+    """:class:`autoinsert.robot.arm.CartesianArm` over a :class:`~autoinsert.robot.interface.RobotInterface`.
+
+    ``controller``: the position layer's joint controller (``bsc+gec``, the
+    default, needs ``gec``; ``bsc`` and ``pi`` ignore it). ``model``: the
+    controller's nominal model (the default one when None).
+    """
+
+    def __init__(self, robot: RobotInterface, calibration: WristCalibration, gec: GECModel | None,
+                 controller: str = "bsc+gec", model: NominalModel | None = None) -> None:
+        if calibration.payload is None:
+            raise ModelError("SensedArm: the wrist calibration carries no identified payload; calibrate the wrist "
+                             "with the plate in the jaws (autoinsert calibrate wrist without --no-payload)")
+        if controller == "bsc+gec" and gec is None:
+            raise ModelError("SensedArm: controller 'bsc+gec' needs a GEC calibration")
+        self.robot = robot
+        self.layer = PositionLayer(robot, controller, gec=gec, payload="plate", model=model)
+        self.period_s = robot.period_s
+        self.calibration = calibration
+        self.compensator = GravityCompensator.for_model(calibration.payload)
+        self._tool_in_sensor = tool_in_sensor()
+        self._std = np.sqrt(np.diag(calibration.noise_model().covariance(1)))
+        self.admittance = Admittance(PlateGeometry().plate_in_tool())
+        self._last: ArmSample | None = None
+
+    def start(self) -> ArmSample:
+        """Read the sensors, hold the current pose, and zero the wrist sensor on free-space readings."""
+        state = self.layer.start()
+        bridges = []
+        for _ in range(REFERENCE_READINGS):
+            state = self.layer.tick()
+            bridges.append(state.wrist_bridges_v)
+        self.compensator.set_reference(self.calibration.read(np.array(bridges)), state.q_rad)
+        self._last = self._sample(state)
+        return self._last
+
+    def command(self, target: np.ndarray) -> None:
+        self.layer.command(target)
+
+    def comply(self, compliance: Compliance | None) -> None:
+        """Yield to contact as ``compliance`` says from the next tick (None: stiff); the arm stays where the
+        previous mode's offset had put it."""
+        self.layer.absorb_displacement()
+        self.admittance.set(compliance)
+
+    def hold(self) -> None:
+        self.layer.hold()
+
+    def at_goal(self) -> bool:
+        return self.layer.at_goal()
+
+    def tick(self) -> ArmSample:
+        if self._last is not None and self.admittance.compliance is not None:
+            self.layer.displacement = self.admittance.step(self._last.wrench_tool, self.period_s)
+        self._last = self._sample(self.layer.tick())
+        return self._last
+
+    def _sample(self, state: RobotState) -> ArmSample:
+        reading = self.calibration.read(state.wrist_bridges_v[None, :])
+        contact = self.compensator.contact_wrench(reading, state.q_rad).wrench
+        R, p = self._tool_in_sensor[:3, :3], self._tool_in_sensor[:3, 3]
+        F = R.T @ contact[:3]
+        M = R.T @ (contact[3:] - np.cross(p, contact[:3]))  # about the tool origin, tool axes
+        return ArmSample(state.t_s, state.tick, self.layer.tool_pose(), np.concatenate([F, M]), self._std,
+                         tuple(state.faults), self.layer.refusal)
