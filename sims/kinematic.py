@@ -435,6 +435,7 @@ class KinematicSim:
             slide = _without_normal_motion(current, target, [c.normal for c in self._contacts])
             if self._depth(slide) <= tol:
                 return slide
+            target = slide  # the slide meets something new: go along it as far as that allows, below
         lo, hi = 0.0, 1.0
         for _ in range(2):  # two rounds of 16 fractions: the first blocked one and the last free one before it
             s = lo + (hi - lo) * _FRACTIONS
