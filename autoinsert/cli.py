@@ -10,11 +10,18 @@ import argparse
 import json
 import math
 import sys
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 from . import backends
 from .argtypes import finite_float
 from .robot.interface import ArmFault
+
+if TYPE_CHECKING:
+    from .fixture import ReceptacleGeometry
+    from .perception.wrist import WristCalibration
+    from .robot.gec import GECModel
+    from .runner import InsertionOutcome
+    from .skills.params import InsertionParams
 
 __all__ = ["main", "UserError"]
 
@@ -96,7 +103,7 @@ def _cmd_calibrate_gec(args: argparse.Namespace) -> int:
         print(f"GEC order {r.order}: {r.n_fit} fit poses, {r.n_holdout} held out; rank {r.rank} of {r.n_parameters} "
               f"parameters, condition number {r.condition_number:.3g}")
         print(f"  fit RMS {r.rms_fit_before_m * 1e3:.2f} -> {r.rms_fit_after_m * 1e3:.2f} mm")
-        if r.rms_holdout_before_m is not None:
+        if r.rms_holdout_before_m is not None and r.rms_holdout_after_m is not None and r.max_holdout_after_m is not None:
             print(f"  held-out RMS {r.rms_holdout_before_m * 1e3:.2f} -> {r.rms_holdout_after_m * 1e3:.2f} mm "
                   f"(max {r.max_holdout_after_m * 1e3:.2f} mm)")
         print(f"  {'position and orientation (3 targets per pose)' if r.targets > 1 else 'position only (1 target per pose)'}")
@@ -142,11 +149,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     rec = ReceptacleGeometry(clearance_m=args.clearance_mm / 1000.0, misalign=args.misalign)
     from .review.commands import run_trace
 
+    extra: dict[str, Any] = {}
     with run_trace(args, rec) as trace:
         if args.robot == "vme":
             out, extra = _run_vme(args, rec, params, trace.observers)
         else:
-            out, extra = simulate(args.tree, args.sim, rec, params, seed=args.seed, observers=trace.observers), {}
+            out = simulate(args.tree, args.sim, rec, params, seed=args.seed, observers=trace.observers)
         trace.outcome = out
     result = out.as_json() | extra
     if args.json:
@@ -164,7 +172,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _load_calibrations(args: argparse.Namespace, kind: str) -> tuple[object, object]:
+def _load_calibrations(args: argparse.Namespace, kind: str) -> tuple[WristCalibration, GECModel]:
     """The ``--wrist`` and ``--gec`` files of a VME run, each refused unless it was identified on this kind of arm."""
     from .perception.wrist import WristCalibration
     from .provenance import check_calibration
@@ -192,8 +200,8 @@ def _ask(question: str) -> bool:
     return input(f"{question} [y/N] ").strip().lower() in ("y", "yes")
 
 
-def _run_vme(args: argparse.Namespace, rec: object, params: object,
-             observers: tuple[object, ...]) -> tuple[object, dict[str, object]]:
+def _run_vme(args: argparse.Namespace, rec: ReceptacleGeometry, params: InsertionParams,
+             observers: tuple[Any, ...]) -> tuple[InsertionOutcome, dict[str, Any]]:
     """One insertion through the VME register path (emulator or hardware): the same layer and tree, the arm's own
     calibrations."""
     from .robot.vme.connect import link_kind
@@ -208,11 +216,11 @@ def _run_vme(args: argparse.Namespace, rec: object, params: object,
         raise UserError("--seed seeds a simulator's noise; the real arm's sensors have their own")
     wrist, gec = _load_calibrations(args, kind)
     confirm = None if args.no_confirm or kind == "emulator" else _ask
-    with backends.open_world("vme", rec, seed=args.seed, link=args.link, wrist=wrist, gec=gec,  # type: ignore[arg-type]
+    with backends.open_world("vme", rec, seed=args.seed, link=args.link, wrist=wrist, gec=gec,
                              confirm=confirm) as world:
-        out = run_insertion(args.tree, world.arm, rec, world.judge, params, observers=observers)  # type: ignore[arg-type]
-        rep = world.arm.robot.report()  # type: ignore[attr-defined]
-    extra: dict[str, object] = {k: rep[k] for k in ("transfers_per_tick_max", "deadline_misses", "compute_ms_p99")}
+        out = run_insertion(args.tree, world.arm, rec, world.judge, params, observers=observers)
+        rep = world.arm.robot.report()  # type: ignore[attr-defined]  # the VME robot's link figures
+    extra: dict[str, Any] = {k: rep[k] for k in ("transfers_per_tick_max", "deadline_misses", "compute_ms_p99")}
     extra["link"] = kind
     extra["sched"] = rep.get("sched", "lock-step emulator")
     extra["fault"] = "; ".join(rep["faults"]) + (f": {rep['fault_detail']}" if rep.get("fault_detail") else "") \
@@ -224,6 +232,21 @@ def _run_vme(args: argparse.Namespace, rec: object, params: object,
         print(f"autoinsert: warning: the control loop ran without real-time scheduling ({sched}); its ticks may "
               "be late under load (give the process CAP_SYS_NICE or an RLIMIT_RTPRIO)", file=sys.stderr)
     return out, extra
+
+
+def _cmd_backends(args: argparse.Namespace) -> int:
+    rows: list[dict[str, Any]] = [{"name": b.name, "simulated": b.simulated, "variants": {k: dict(v) for k, v in b.variants.items()},
+             "senses_motion": b.senses_motion,
+             "entry_points": dict(b.entry_points), "description": b.description}
+            for b in map(backends.spec, backends.names())]
+    if args.json:
+        print(json.dumps(rows))
+        return 0
+    for r in rows:
+        extra = f" (variants: {', '.join(f'{k} {v}' for k, v in r['variants'].items())})" if r["variants"] else ""
+        kind = "simulator" if r["simulated"] else "hardware link"
+        print(f"{r['name']:10s} {kind}: {r['description']}{extra}")
+    return 0
 
 
 def _cmd_tree_show(args: argparse.Namespace) -> int:
@@ -292,6 +315,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="hardware: rely on the tree's verification, do not ask the operator to confirm the seat")
     run.add_argument("--json", action="store_true")
     run.set_defaults(func=_cmd_run)
+
+    bk = sub.add_parser("backends", help="list the backends an insertion can run on (autoinsert/backends.py)")
+    bk.add_argument("--json", action="store_true")
+    bk.set_defaults(func=_cmd_backends)
 
     tree = sub.add_parser("tree", help="the insertion trees")
     tsub = tree.add_subparsers(dest="tree_command", required=True)

@@ -49,6 +49,18 @@ class LogError(ValueError):
     """A measurement log is malformed; the message names the column, row or value."""
 
 
+def shown(text: str, limit: int = 40) -> str:
+    """A cell or column name of a log as an error message quotes it: ``repr``, cut short (a cell may hold
+    anything, a line end or a megabyte)."""
+    r = repr(text)
+    return r if len(r) <= limit else r[:limit] + "..."
+
+
+def column_names(names: Iterable[str]) -> str:
+    """Column names for a message, comma-separated; a name that is not plain printable text is quoted."""
+    return ", ".join(n if n.isprintable() and len(n) <= 40 else shown(n) for n in names)
+
+
 @dataclass(frozen=True)
 class PoseLog:
     """``q_rad`` (N,6) resolver angles, ``payloads`` (N) names, ``xyz_m`` (N,3) measured tool positions.
@@ -142,7 +154,7 @@ def _parse(path: str | Path, required: Sequence[str], value_cols: Sequence[str],
             value_cols = tuple(value_cols) + TARGET_COLUMNS
     found = log_kind(header)
     if found is not None and found != kind:
-        raise LogError(f"{path}: this is a {found} log (columns {', '.join(header)}), not a {kind} log")
+        raise LogError(f"{path}: this is a {found} log (columns {column_names(header)}), not a {kind} log")
     missing = [c for c in required if c not in header]
     if missing:
         raise LogError(f"{path}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
@@ -163,12 +175,12 @@ def _parse(path: str | Path, required: Sequence[str], value_cols: Sequence[str],
             vals[n - 2, j] = _number(path, n, name, row[col[name]])
         name = row[col["payload"]].strip()
         if name not in model.payloads:
-            raise LogError(f"{path}: line {n}: unknown payload {name!r}; known payloads: {', '.join(sorted(model.payloads))}")
+            raise LogError(f"{path}: line {n}: unknown payload {shown(name)}; known payloads: {', '.join(sorted(model.payloads))}")
         payloads.append(name)
         if split is not None:
             s = row[col["set"]].strip()
             if s not in ("fit", "holdout"):
-                raise LogError(f"{path}: line {n}: column set must be 'fit' or 'holdout', got {s!r}")
+                raise LogError(f"{path}: line {n}: column set must be 'fit' or 'holdout', got {shown(s)}")
             split.append(s)
     return q, tuple(payloads), vals, tuple(split) if split is not None else None
 
@@ -177,9 +189,9 @@ def _number(path: str | Path, line: int, name: str, text: str) -> float:
     try:
         v = float(text)
     except ValueError:
-        raise LogError(f"{path}: line {line}: column {name} is not a number ({text!r})") from None
+        raise LogError(f"{path}: line {line}: column {name} is not a number ({shown(text)})") from None
     if not math.isfinite(v):
-        raise LogError(f"{path}: line {line}: column {name} is {text.strip()} (NaN or infinite)")
+        raise LogError(f"{path}: line {line}: column {name} is {shown(text.strip())[1:-1]} (NaN or infinite)")
     return v
 
 
@@ -203,7 +215,7 @@ def _source(path: str | Path) -> str | None:
     found = {row[i].strip() for row in rows if len(row) > i}
     bad = sorted(found - set(LOG_SOURCES))
     if bad:
-        raise LogError(f"{path}: column source must be one of {', '.join(LOG_SOURCES)}, got {bad[0]!r}")
+        raise LogError(f"{path}: column source must be one of {', '.join(LOG_SOURCES)}, got {shown(bad[0])}")
     if len(found) > 1:
         raise LogError(f"{path}: column source must be the same on every row, got {', '.join(sorted(found))}")
     return found.pop() if found else None

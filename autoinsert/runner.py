@@ -152,9 +152,8 @@ def simulate(tree: str, sim: str, receptacle: ReceptacleGeometry, params: Insert
 
     ``params`` None: that backend's defaults (:func:`autoinsert.backends.tree_params`).
     """
-    backend = backends.spec(sim)
-    if not backend.simulated:
-        raise backends.BackendError(f"{sim!r} is not a simulator; simulators: {', '.join(backends.sim_names())}")
+    if sim not in backends.sim_names():
+        raise backends.BackendError(f"unknown simulator {sim!r}; known: {', '.join(backends.sim_names())}")
     if params is None:
         params = backends.tree_params(sim)
     with backends.open_world(sim, receptacle, seed=seed) as world:

@@ -645,8 +645,10 @@ class EmulatorServer:
             if command.get("op") == "place" and self.controller_connected:
                 raise PermissionError("the receptacle is placed before the controller connects")
             answer, status = self.emulator.stage(command), Status.OK
-        except (ValueError, KeyError, TypeError, PermissionError) as exc:
+        except (ValueError, KeyError, TypeError, PermissionError, OverflowError) as exc:
             answer, status = {"error": str(exc)}, Status.REFUSED
+        except RecursionError:  # JSON nested deeper than the parser goes
+            answer, status = {"error": "a staging command is a JSON object, not nested that deep"}, Status.REFUSED
         payload = json.dumps(answer).encode()
         return REPLY.pack(status, 0, len(payload)) + payload
 

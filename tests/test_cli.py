@@ -40,10 +40,11 @@ def test_bad_input_exits_2_with_a_sentence(argv, message, capsys):
 def test_drop_reports_an_outcome(capsys):
     assert main(["drop", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["outcome"] in {"seated", "hung", "not_seated"}
-    assert out["seated"] == (out["outcome"] == "seated")
-    assert out["sim_time_s"] > 5.0 and out["ticks"] == round(out["sim_time_s"] / 0.01)
-    assert 0 < out["peak_contact_force_n"] < 5000
+    # seeded: legacy PI position control lowers the plate onto a rail's top edge (README: it cannot place it)
+    assert out["outcome"] == "hung" and out["seated"] is False
+    assert out["detail"].startswith("a corner is") and out["outside_rails_mm"] > 1.0
+    assert out["ticks"] == 805 and out["ticks"] == round(out["sim_time_s"] / 0.01)
+    assert 100 < out["peak_contact_force_n"] < 400  # measured 237 N: the plate's weight lands on one rail
 
 
 def test_a_misalignment_may_start_with_a_negative_number(capsys):
@@ -56,3 +57,25 @@ def test_a_misalignment_the_arm_cannot_start_over_is_bad_input(capsys):
     assert main(["run", "exploratory", "--sim", "kinematic", "--misalign", "-130,0,0,0,0,0", "--json"]) == 2
     err = capsys.readouterr().err
     assert "--misalign DX = -130 mm: the arm cannot start that far off" in err
+
+
+def test_the_registry_lists_three_backends(capsys):
+    assert main(["backends", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["name"] for r in rows] == ["kinematic", "pybullet", "vme"]
+    assert [r["simulated"] for r in rows] == [True, True, False]
+    assert rows[1]["variants"] == {"pybullet16": {"resolver_bits": 16}}
+    with pytest.raises(SystemExit) as exc:
+        main(["run", "exploratory", "--sim", "mujoco"])
+    assert exc.value.code == 2
+    assert "invalid choice: 'mujoco' (choose from 'kinematic', 'pybullet', 'pybullet16')" in capsys.readouterr().err
+
+
+def test_no_module_of_the_package_imports_the_simulators():
+    import pathlib
+    import re
+
+    root = pathlib.Path(__file__).resolve().parents[1] / "autoinsert"
+    hits = [f"{p.relative_to(root)}:{i}" for p in root.rglob("*.py")
+            for i, line in enumerate(p.read_text().splitlines(), 1) if re.search(r"^\s*(import sims|from sims)", line)]
+    assert hits == []

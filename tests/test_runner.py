@@ -185,10 +185,9 @@ def test_observers_see_every_tree_tick_in_order(scripted):
 def test_simulate_refuses_an_unknown_simulator_and_lists_the_known_ones():
     with pytest.raises(ValueError) as err:
         simulate("exploratory", "nope", REC)
-    msg = str(err.value)
-    assert "'nope'" in msg
-    for name in ("kinematic", "pybullet", "pybullet16"):
-        assert name in msg
+    assert str(err.value) == "unknown simulator 'nope'; known: kinematic, pybullet, pybullet16"
+    with pytest.raises(ValueError, match="unknown simulator 'vme'; known: kinematic, pybullet, pybullet16"):
+        simulate("exploratory", "vme", REC)  # the hardware link is a backend, not a simulator
 
 
 def test_run_trial_on_the_kinematic_backend_hangs_the_direct_tree_on_a_rail():

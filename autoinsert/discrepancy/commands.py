@@ -63,21 +63,20 @@ def add_discrepancy(subparsers: Any) -> argparse.ArgumentParser:
 
 def load_inputs(log_path: str, model_path: str | None = None, kind: str = "auto"):
     """Validate and load (log, nominal model, overlay, notes) for the workflow; every problem is a ValueError."""
-    import yaml
-
-    from ..measurement_logs import LogError, log_kind, read_csv, read_pose_log, read_wrench_log
-    from ..robot.model import default_model, load_model
+    from ..measurement_logs import LogError, column_names, log_kind, read_csv, read_pose_log, read_wrench_log
+    from ..robot.model import default_model, load_model, parse_yaml
     from .overlay import Overlay, load_overlay
 
     nominal = default_model()
     overlay = None
     if model_path is not None:
         try:
-            raw = yaml.safe_load(Path(model_path).read_text())
+            text = Path(model_path).read_text()
         except OSError as exc:
             raise DiscrepancyError(f"cannot read model overlay {model_path!r}: {exc.strerror}") from None
-        except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        except UnicodeDecodeError as exc:
             raise DiscrepancyError(f"{model_path}: not valid YAML ({exc})") from None
+        raw = parse_yaml(text, model_path, DiscrepancyError)
         if isinstance(raw, dict) and "joints" in raw:
             nominal = load_model(model_path)
         else:
@@ -87,7 +86,7 @@ def load_inputs(log_path: str, model_path: str | None = None, kind: str = "auto"
     header, _ = read_csv(log_path)
     dup = sorted({h for h in header if header.count(h) > 1 and h})
     if dup:
-        raise LogError(f"{log_path}: column{'s' if len(dup) > 1 else ''} {', '.join(dup)} appear{'' if len(dup) > 1 else 's'} twice in the header")
+        raise LogError(f"{log_path}: column{'s' if len(dup) > 1 else ''} {column_names(dup)} appear{'' if len(dup) > 1 else 's'} twice in the header")
     found = log_kind(header)
     unknown = [h for h in header if h not in _UNDERSTOOD]
     if found is None:
@@ -102,20 +101,20 @@ def load_inputs(log_path: str, model_path: str | None = None, kind: str = "auto"
         msg = (f"{log_path}: neither a pose log (missing {', '.join(missing_p)}) nor a wrench log "
                f"(missing {', '.join(missing_w)})")
         if unknown:
-            msg += f"; unknown column{'s' if len(unknown) > 1 else ''}: {', '.join(unknown)}"
+            msg += f"; unknown column{'s' if len(unknown) > 1 else ''}: {column_names(unknown)}"
         raise LogError(msg)
     want = found if kind == "auto" else kind
     required = _POSE if want == "pose" else _WRENCH
     missing = [c for c in required if c not in header]
     if missing and kind != "auto" and found != kind:
-        raise LogError(f"{log_path}: this is a {found} log (columns {', '.join(header)}), not a {kind} log")
+        raise LogError(f"{log_path}: this is a {found} log (columns {column_names(header)}), not a {kind} log")
     if missing:
         msg = f"{log_path}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} (a {want} log needs {', '.join(required)})"
         if unknown:
-            msg += f"; unknown column{'s' if len(unknown) > 1 else ''}: {', '.join(unknown)}"
+            msg += f"; unknown column{'s' if len(unknown) > 1 else ''}: {column_names(unknown)}"
         raise LogError(msg)
     if kind != "auto" and kind != found:
-        raise LogError(f"{log_path}: this is a {found} log (columns {', '.join(header)}), not a {kind} log")
+        raise LogError(f"{log_path}: this is a {found} log (columns {column_names(header)}), not a {kind} log")
     reader = read_pose_log if want == "pose" else read_wrench_log
     log = reader(log_path, nominal, min_rows=MIN_ROWS)
     _check_angles(log_path, log.q_rad, nominal)
@@ -124,7 +123,7 @@ def load_inputs(log_path: str, model_path: str | None = None, kind: str = "auto"
     notes = []
     ignored = [h for h in header if h not in required and h not in ("set", "source")]  # source: metadata
     if ignored:
-        notes.append(f"ignored column{'s' if len(ignored) > 1 else ''}: {', '.join(ignored)}")
+        notes.append(f"ignored column{'s' if len(ignored) > 1 else ''}: {column_names(ignored)}")
     return log, nominal, overlay, notes
 
 

@@ -40,7 +40,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 import yaml
 
-from ..robot.model import FrameSpec, NominalModel, PayloadSpec
+from ..robot.model import FrameSpec, NominalModel, PayloadSpec, parse_yaml
 
 __all__ = [
     "OverlayError",
@@ -244,7 +244,7 @@ def overlay_from_dict(raw: Any, source: str = "<overlay>", model: NominalModel |
             if k not in e:
                 raise OverlayError(f"{ctx}: missing {k!r}")
         eid = e["id"]
-        if eid not in EFFECTS:
+        if not isinstance(eid, str) or eid not in EFFECTS:
             raise OverlayError(f"{ctx}: unknown effect id {eid!r}; known: {', '.join(EFFECTS)}")
         if "where" not in e and eid != "payload_mass":
             raise OverlayError(f"{ctx}: missing 'where' (one of {_wheres_text(EFFECTS[eid])})")
@@ -273,11 +273,7 @@ def load_overlay(path: str | Path, model: NominalModel | None = None) -> Overlay
         raise OverlayError(f"cannot read overlay {str(p)!r}: {exc.strerror}") from None
     except UnicodeDecodeError:
         raise OverlayError(f"{p}: not a YAML text file") from None
-    try:
-        raw = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise OverlayError(f"{p}: not valid YAML ({exc})") from None
-    return overlay_from_dict(raw, str(p), model)
+    return overlay_from_dict(parse_yaml(text, str(p), OverlayError), str(p), model)
 
 
 def save_overlay(path: str | Path, overlay: Overlay) -> None:

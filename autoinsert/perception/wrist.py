@@ -85,6 +85,17 @@ class WristCalibrationError(ValueError):
     """A calibration set or file that cannot give a trustworthy calibration (the message says why)."""
 
 
+def _short(text: str, limit: int = 300) -> str:
+    """``text`` on one line, cut short for an error message."""
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
+def _shown(v: Any, limit: int = 60) -> str:
+    """``repr(v)``, cut short for an error message."""
+    return _short(repr(v), limit)
+
+
 def skew(v: np.ndarray) -> np.ndarray:
     """The cross-product matrix ``[v]x`` with ``[v]x @ w == v x w``."""
     x, y, z = np.asarray(v, dtype=float)
@@ -484,8 +495,10 @@ class WristCalibration:
         C = np.asarray(self.matrix, dtype=float)
         if C.shape != (6, 6) or not np.all(np.isfinite(C)):
             raise WristCalibrationError(f"WristCalibration.matrix: expected a finite 6x6 matrix, got shape {C.shape}")
-        if abs(np.linalg.det(C)) < 1e-12:
-            raise WristCalibrationError("WristCalibration.matrix: singular")
+        with np.errstate(over="ignore", invalid="ignore"):  # a matrix of huge entries: inf, not a warning
+            det = float(np.linalg.det(C))
+        if not (abs(det) >= 1e-12 and np.isfinite(det)):
+            raise WristCalibrationError(f"WristCalibration.matrix: singular or out of range (determinant {det:g})")
         z = np.asarray(self.zero_v, dtype=float)
         if z.shape != (6,) or not np.all(np.isfinite(z)):
             raise WristCalibrationError(f"WristCalibration.zero_v: expected 6 finite volts, got {self.zero_v!r}")
@@ -544,31 +557,47 @@ class WristCalibration:
             )
         try:
             fit = raw["fit"]
+            if not isinstance(fit, dict):
+                raise TypeError(f"fit must be an object, got {type(fit).__name__}")
             fit = CalibrationFit(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in fit.items()})
             payload = raw.get("payload")
+            noise_std = raw.get("noise_std_per_reading", (0.0,) * 6)
+            if not (isinstance(noise_std, (list, tuple)) and len(noise_std) == 6 and all(
+                    not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) for v in noise_std)):
+                raise ValueError(f"noise_std_per_reading must be 6 finite numbers, got {_shown(noise_std)}")
             return cls(
                 matrix=np.asarray(raw["matrix"], dtype=float),
                 zero_v=np.asarray(raw["zero_offset_v"], dtype=float),
                 fit=fit,
-                noise_std=tuple(raw.get("noise_std_per_reading", (0.0,) * 6)),
+                noise_std=tuple(float(v) for v in noise_std),
                 n_zero_readings=int(raw.get("n_zero_readings", 0)),
                 payload=None if payload is None else PayloadModel.from_json(payload),
                 created=str(raw.get("created", "")),
                 provenance=Provenance.from_json(raw.get("provenance"), where),
             )
-        except (KeyError, TypeError, ValueError) as exc:
-            if isinstance(exc, WristCalibrationError):
-                raise
-            raise WristCalibrationError(f"{where}: malformed wrist calibration ({exc})") from None
+        except WristCalibrationError as exc:  # a check of the calibration's own: say which file
+            msg = str(exc)
+            raise WristCalibrationError(msg if msg.startswith(where) else f"{where}: {msg}") from None
+        except KeyError as exc:
+            raise WristCalibrationError(f"{where}: malformed wrist calibration (missing {exc})") from None
+        except (TypeError, ValueError, AttributeError, OverflowError) as exc:
+            raise WristCalibrationError(f"{where}: malformed wrist calibration ({_short(str(exc))})") from None
 
     @classmethod
     def load(cls, path: str | Path) -> "WristCalibration":
         try:
-            raw = json.loads(Path(path).read_text())
+            raw = json.loads(Path(path).read_text(encoding="utf-8"))
         except OSError as exc:
             raise WristCalibrationError(f"cannot read wrist calibration {str(path)!r}: {exc.strerror}") from None
+        except UnicodeDecodeError as exc:
+            raise WristCalibrationError(f"{path}: not JSON (not UTF-8 text: {exc.reason} at byte {exc.start})") \
+                from None
         except json.JSONDecodeError as exc:
             raise WristCalibrationError(f"{path}: not JSON ({exc.msg} at line {exc.lineno})") from None
+        except RecursionError:
+            raise WristCalibrationError(f"{path}: not JSON (nested too deeply to read)") from None
+        except ValueError as exc:  # a number of more than 4300 digits
+            raise WristCalibrationError(f"{path}: not JSON ({exc})") from None
         return cls.from_json(raw, str(path))
 
     def with_payload(self, payload: "PayloadModel") -> "WristCalibration":

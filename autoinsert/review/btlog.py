@@ -150,7 +150,18 @@ class _Transitions:
 
 
 def btlog_bytes(trace: Trace) -> bytes:
-    """The ``.btlog`` of ``trace`` (of the ticks it has: a broken trace gives the ticks before the break)."""
+    """The ``.btlog`` of ``trace`` (of the ticks it has: a broken trace gives the ticks before the break).
+
+    A trace whose tree the BT.CPP mapping cannot follow (a node without what its kind needs: a guard without
+    its child, a timeout without its duration) raises ValueError naming the trace."""
+    try:
+        return _btlog_bytes(trace)
+    except (KeyError, IndexError, TypeError) as exc:
+        raise ValueError(f"{trace.path}: the trace's tree cannot be written as a Groot2 log (a node lacks what "
+                         f"its kind needs: {type(exc).__name__} {exc})") from None
+
+
+def _btlog_bytes(trace: Trace) -> bytes:
     infos = [NodeInfo.from_json(n) for n in trace.nodes]
     tree_id = str(trace.header["tree"].get("name") or "tree")
     bt = to_btcpp_from_nodes(infos, tree_id, with_uids=True, builtin_models=True)

@@ -144,8 +144,12 @@ def cmd_trace_export(args: argparse.Namespace) -> int:
         from .btcpp import to_btcpp_from_nodes
         from .describe import NodeInfo
 
-        infos = [NodeInfo.from_json(n) for n in trace.nodes]
-        xml = to_btcpp_from_nodes(infos, str(trace.header["tree"].get("name") or "tree")).xml
+        try:
+            infos = [NodeInfo.from_json(n) for n in trace.nodes]
+            xml = to_btcpp_from_nodes(infos, str(trace.header["tree"].get("name") or "tree")).xml
+        except (KeyError, IndexError, TypeError) as exc:
+            raise ValueError(f"{args.trace}: the trace's tree cannot be written as BT.CPP XML (a node lacks what "
+                             f"its kind needs: {type(exc).__name__} {exc})") from None
         out.write_text(xml, encoding="utf-8")
         _note(f"wrote the tree as BehaviorTree.CPP v4 XML to {out}")
     return _broken_warning(trace, str(out))

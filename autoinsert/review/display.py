@@ -28,7 +28,7 @@ FORMATS = ("unicode", "ascii", "dot", "svg", "png", "btcpp-xml")
 BINARY_FORMATS = ("png",)
 
 GRAPHVIZ_HINT = ("install Graphviz (Debian/Ubuntu: apt-get install graphviz; macOS: brew install graphviz; "
-                 "`make setup` installs it where missing), or use --format dot and render it elsewhere")
+                 "`make system-tools` installs it where missing), or use --format dot and render it elsewhere")
 
 
 class MissingTool(FileNotFoundError):

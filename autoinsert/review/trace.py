@@ -50,6 +50,7 @@ import io
 import json
 import math
 import os
+import zlib
 from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
 from typing import IO, Any, Callable, Iterator
@@ -503,10 +504,51 @@ def _is_num(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
-def _check_vec(v: Any, n: int, nullable: bool) -> bool:
+def _finite(x: Any) -> bool:
+    """A number (not a bool) that is finite, even an integer too large for a float."""
+    try:
+        return _is_num(x) and math.isfinite(x)
+    except OverflowError:
+        return False
+
+
+def _check_vec(v: Any, n: int, nullable: bool, rotation: slice | None = None) -> bool:
     if v is None:
         return nullable
-    return isinstance(v, list) and len(v) == n and all(x is None or _is_num(x) for x in v)
+    if not (isinstance(v, list) and len(v) == n and all(x is None or _finite(x) for x in v)):
+        return False
+    # a rotation vector must have a finite angle (its norm, squared on the way), or the pose it gives is undefined
+    return rotation is None or None in v[rotation] or math.isfinite(sum(float(x) * float(x) for x in v[rotation]))
+
+
+#: where the rotation vector sits in the vectors that hold one (a pose, or a rotation alone)
+_ROTATION = {"b": slice(3, 6), "tr": slice(0, 3), "cmr": slice(0, 3), "xr": slice(0, 3)}
+
+
+def _check_node(n: Any, i: int, count: int) -> str | None:
+    """What is wrong with node ``i`` of a header's tree (None: nothing). Ids are in preorder: a node's parent
+    comes before it and its children after it."""
+    if not isinstance(n, dict) or n.get("id") != i or not isinstance(n.get("name"), str):
+        return f"the header's tree node {i} is malformed"
+    for key in ("cls", "kind", "doc"):
+        if not isinstance(n.get(key, ""), str):
+            return f"the header's tree node {i}: {key} is not text"
+    parent = n.get("parent")
+    if parent is not None and not (isinstance(parent, int) and not isinstance(parent, bool) and 0 <= parent < i):
+        return f"the header's tree node {i}: parent is not the id of a node before it"
+    children = n.get("children", [])
+    if not isinstance(children, list) or not all(isinstance(c, int) and not isinstance(c, bool) and i < c < count
+                                                 for c in children):
+        return f"the header's tree node {i}: children are not ids of nodes after it"
+    if n.get("memory") is not None and not isinstance(n["memory"], bool):
+        return f"the header's tree node {i}: memory is not true, false or null"
+    if not isinstance(n.get("params", {}), dict):
+        return f"the header's tree node {i}: params are not an object"
+    for key in ("reads", "writes"):
+        keys = n.get(key, [])
+        if not isinstance(keys, list) or not all(isinstance(k, str) for k in keys):
+            return f"the header's tree node {i}: {key} are not a list of blackboard keys"
+    return None
 
 
 def _check_header(h: Any) -> str | None:
@@ -523,8 +565,9 @@ def _check_header(h: Any) -> str | None:
     if not isinstance(tree, dict) or not isinstance(tree.get("nodes"), list):
         return "the header has no tree nodes"
     for i, n in enumerate(tree["nodes"]):
-        if not isinstance(n, dict) or n.get("id") != i or not isinstance(n.get("name"), str):
-            return f"the header's tree node {i} is malformed"
+        problem = _check_node(n, i, len(tree["nodes"]))
+        if problem:
+            return problem
     return None
 
 
@@ -535,7 +578,7 @@ def _check_tick(d: dict[str, Any], n_nodes: int, prev: dict[str, Any] | None) ->
     if prev is not None and k != prev["k"] + 1:
         return f"tick {k} follows tick {prev['k']} (ticks missing or out of order)"
     t = d.get("t")
-    if not _is_num(t) or not math.isfinite(t):
+    if not _finite(t):
         return f"tick {k}: no time (t = {t!r})"
     if prev is not None and t < prev["t"]:
         return f"tick {k}: time goes back ({t} s after {prev['t']} s)"
@@ -543,9 +586,9 @@ def _check_tick(d: dict[str, Any], n_nodes: int, prev: dict[str, Any] | None) ->
     if not isinstance(s, dict):
         return f"tick {k}: statuses (s) are not an object"
     for key, val in s.items():
-        if not key.isdigit() or int(key) >= n_nodes:
+        if not (key.isascii() and key.isdigit()) or int(key) >= n_nodes:
             return f"tick {k}: status for unknown node {key!r} (the tree has {n_nodes} nodes)"
-        if val not in _LETTERS:
+        if not isinstance(val, str) or val not in _LETTERS:
             return f"tick {k}: node {key} has unknown status {val!r} (expected one of R, S, F, I)"
     if prev is None and len(s) != n_nodes:
         return f"tick {k}: the first tick must give every node's status ({len(s)} of {n_nodes})"
@@ -554,9 +597,9 @@ def _check_tick(d: dict[str, Any], n_nodes: int, prev: dict[str, Any] | None) ->
         return f"tick {k}: visited nodes (v) are not node ids"
     for keys, n in ((_VEC6_KEYS, 6), (_VEC3_KEYS, 3)):
         for key in keys:
-            if key in d and not _check_vec(d[key], n, key in _NULLABLE):
-                return f"tick {k}: {key} is not a list of {n} numbers"
-    if "f" in d and not (d["f"] is None or _is_num(d["f"])):
+            if key in d and not _check_vec(d[key], n, key in _NULLABLE, _ROTATION.get(key)):
+                return f"tick {k}: {key} is not a list of {n} finite numbers"
+    if "f" in d and not (d["f"] is None or _finite(d["f"])):
         return f"tick {k}: f is not a number"
     if "c" in d and not (d["c"] is None or isinstance(d["c"], dict)):
         return f"tick {k}: the contact estimate (c) is not an object"
@@ -621,7 +664,7 @@ def read_trace(path: str | os.PathLike[str], *, strict: bool = False) -> Trace:
             tick["line"] = lineno
             trace.ticks.append(tick)
             prev = obj
-    except (EOFError, gzip.BadGzipFile, OSError) as exc:
+    except (EOFError, gzip.BadGzipFile, OSError, zlib.error) as exc:
         if trace is None:
             raise TraceError(name, lineno + 1, f"the file cannot be read ({exc})") from None
         return _broken(trace, _err(trace, lineno + 1, f"the compressed file is cut short or damaged ({exc})"),
@@ -648,6 +691,8 @@ def _read_line(raw: bytes, lineno: int, name: str, trace: Trace | None) -> Any:
         return _err(trace, lineno, "an empty line", name)
     try:
         return json.loads(text)
+    except RecursionError:
+        return _err(trace, lineno, "not valid JSON (nested too deeply to read)", name)
     except ValueError as exc:
         if cut:
             return _err(trace, lineno, "the line is cut short: the file ends in the middle of it (truncated?)", name)

@@ -38,6 +38,7 @@ from __future__ import annotations
 import datetime as _dt
 import hashlib
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -293,29 +294,98 @@ class GECModel:
 
     @classmethod
     def load(cls, path: str | Path, model: NominalModel | None = None) -> "GECModel":
+        """Read a calibration file; anything malformed raises :class:`GECError` naming the file and the field."""
         model = model or default_model()
-        try:
-            raw = json.loads(Path(path).read_text())
-        except OSError as exc:
-            raise GECError(f"cannot read calibration {str(path)!r}: {exc.strerror}") from None
-        except json.JSONDecodeError as exc:
-            raise GECError(f"{path}: not JSON ({exc.msg} at line {exc.lineno})") from None
+        raw = _read_json(path)
         if not isinstance(raw, dict) or raw.get("format") != CALIBRATION_FORMAT:
             raise GECError(f"{path}: not a GEC calibration file (format must be {CALIBRATION_FORMAT!r})")
         if raw.get("version") != CALIBRATION_VERSION:
-            raise GECError(f"{path}: calibration version {raw.get('version')!r}; this program reads version {CALIBRATION_VERSION}")
+            raise GECError(f"{path}: calibration version {_shown(raw.get('version'))}; this program reads version "
+                           f"{CALIBRATION_VERSION}")
         if raw.get("nominal_model_hash") != _model_hash(model):
             raise GECError(f"{path}: calibrated against a different nominal model than the one loaded")
-        order = int(raw["order"])
+        order = raw.get("order")
+        if isinstance(order, bool) or not isinstance(order, int) or order not in FEATURES:
+            raise GECError(f"{path}: order must be 0, 1 or 2, got {_shown(order)}")
         feats = FEATURES[order]
         coeffs = np.zeros((7, 6, len(feats)))
-        for t in raw["terms"]:
-            coeffs[FRAMES.index(t["frame"]), COMPONENTS.index(t["error"]), feats.index(t["feature"])] = t["value"]
+        terms = raw.get("terms")
+        if not isinstance(terms, list):
+            raise GECError(f"{path}: terms must be a list of {{frame, error, feature, value}}, got {_shown(terms)}")
+        for i, t in enumerate(terms):
+            if not isinstance(t, dict):
+                raise GECError(f"{path}: terms[{i}] must be an object with frame, error, feature and value, got "
+                               f"{_shown(t)}")
+            for key, names in (("frame", FRAMES), ("error", COMPONENTS), ("feature", feats)):
+                if t.get(key) not in names:
+                    raise GECError(f"{path}: terms[{i}].{key} must be one of {', '.join(names)}, got "
+                                   f"{_shown(t.get(key))}")
+            value = t.get("value")
+            if not _finite(value):
+                raise GECError(f"{path}: terms[{i}].value must be a finite number, got {_shown(value)}")
+            coeffs[FRAMES.index(t["frame"]), COMPONENTS.index(t["error"]), feats.index(t["feature"])] = float(value)
+        fit = raw.get("fit")
+        if not isinstance(fit, dict):
+            raise GECError(f"{path}: fit must be an object with {', '.join(_FIT_FIELDS)}, got {_shown(fit)}")
+        odd = sorted(set(fit) - set(_FIT_FIELDS)) or sorted(_FIT_REQUIRED - set(fit))
+        if odd:
+            raise GECError(f"{path}: fit.{odd[0]}: {'unknown field' if odd[0] in fit else 'missing'} (fit has "
+                           f"{', '.join(_FIT_FIELDS)})")
+        for key, v in fit.items():
+            kind = _FIT_FIELDS[key]
+            ok = (v is None and kind == "optional") or (_finite(v) and (kind != "count" or isinstance(v, int)))
+            if not ok or (key == "targets" and v not in (1, 3)):
+                raise GECError(f"{path}: fit.{key} must be {_FIT_KINDS[kind] if key != 'targets' else '1 or 3'}, "
+                               f"got {_shown(v)}")
+        created = raw.get("created", "")
+        if not isinstance(created, str):
+            raise GECError(f"{path}: created must be a date text, got {_shown(created)}")
         try:
             provenance = Provenance.from_json(raw.get("provenance"), str(path))
         except ValueError as exc:
             raise GECError(str(exc)) from None
-        return cls(order, coeffs.ravel(), FitReport(**raw["fit"]), model, raw.get("created", ""), provenance)
+        return cls(order, coeffs.ravel(), FitReport(**fit), model, created, provenance)
+
+
+#: FitReport's fields in a calibration file: a count (integer), a number, or a number or null
+_FIT_FIELDS = {"order": "count", "n_fit": "count", "n_holdout": "count", "n_parameters": "count", "rank": "count",
+               "condition_number": "number", "rms_fit_before_m": "number", "rms_fit_after_m": "number",
+               "rms_holdout_before_m": "optional", "rms_holdout_after_m": "optional",
+               "max_holdout_after_m": "optional", "targets": "count"}
+_FIT_REQUIRED = set(_FIT_FIELDS) - {"targets"}  # files written before orientation fits have no targets
+_FIT_KINDS = {"count": "an integer", "number": "a finite number", "optional": "a finite number or null"}
+
+
+def _finite(v: Any) -> bool:
+    """A JSON number (not a bool) that is finite, even one too large for a float."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
+
+
+def _shown(v: Any, limit: int = 60) -> str:
+    """``repr(v)``, cut short for an error message."""
+    text = repr(v)
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
+def _read_json(path: str | Path) -> Any:
+    """The JSON document of a calibration file; any reason it cannot be read is a :class:`GECError`."""
+    try:
+        return json.loads(Path(path).read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise GECError(f"cannot read calibration {str(path)!r}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise GECError(f"{path}: not JSON (not UTF-8 text: {exc.reason} at byte {exc.start})") from None
+    except json.JSONDecodeError as exc:
+        raise GECError(f"{path}: not JSON ({exc.msg} at line {exc.lineno})") from None
+    except RecursionError:
+        raise GECError(f"{path}: not JSON (nested too deeply to read)") from None
+    except ValueError as exc:  # a number of more than 4300 digits
+        raise GECError(f"{path}: not JSON ({exc})") from None
 
 
 def apply_twist(T: np.ndarray, twist: np.ndarray) -> np.ndarray:

@@ -45,8 +45,10 @@ def check_joint_vector(model: NominalModel, q_rad: np.ndarray | list[float], *, 
         if not np.isfinite(v):
             raise JointLimitError(f"joint {j.name}: angle is not a finite number ({v!r})")
         if limits and not (j.lower_rad - 1e-12 <= v <= j.upper_rad + 1e-12):
+            deg = float(v) * (180.0 / np.pi)  # a float product: a huge angle is inf here, without a numpy warning
+            shown = f"{deg:.3f} deg" if np.isfinite(deg) else f"{float(v):g} rad"
             raise JointLimitError(
-                f"joint {j.name}: {np.degrees(v):.3f} deg is outside its limits "
+                f"joint {j.name}: {shown} is outside its limits "
                 f"[{np.degrees(j.lower_rad):g}, {np.degrees(j.upper_rad):g}] deg"
             )
     return q

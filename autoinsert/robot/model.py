@@ -27,6 +27,8 @@ __all__ = [
     "load_model",
     "default_model",
     "DEFAULT_MODEL_RESOURCE",
+    "parse_yaml",
+    "read_text_file",
 ]
 
 DEFAULT_MODEL_RESOURCE = "titan2_nominal.yaml"
@@ -290,6 +292,39 @@ def model_from_dict(raw: Any, source: str = "<memory>") -> NominalModel:
     )
 
 
+def yaml_problem(exc: yaml.YAMLError) -> str:
+    """What PyYAML found wrong, and where, on one line (its own message spans several)."""
+    problem = getattr(exc, "problem", None)
+    mark = getattr(exc, "problem_mark", None)
+    if not problem:
+        return " ".join(str(exc).split())
+    context = getattr(exc, "context", None)
+    where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+    return f"{context + ': ' if context else ''}{problem}{where}"
+
+
+def parse_yaml(text: str, source: str, error: type[Exception] = ModelError) -> Any:
+    """``yaml.safe_load(text)``; anything it cannot read raises ``error`` with one sentence naming ``source``."""
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise error(f"{source}: not valid YAML ({yaml_problem(exc)})") from None
+    except RecursionError:
+        raise error(f"{source}: not valid YAML (nested too deeply to read)") from None
+    except (ValueError, TypeError, OverflowError) as exc:  # a value PyYAML cannot build (a number of 5000 digits)
+        raise error(f"{source}: not valid YAML ({' '.join(str(exc).split())})") from None
+
+
+def read_text_file(path: Path, what: str, error: type[Exception] = ModelError) -> str:
+    """The UTF-8 text of ``path``; an unreadable or non-text file raises ``error`` naming it as ``what``."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise error(f"cannot read {what} {str(path)!r}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise error(f"{path}: not a text file ({exc.reason} at byte {exc.start})") from None
+
+
 def load_model(path: str | Path | None = None) -> NominalModel:
     """Load and validate a model YAML file; ``None`` loads the embedded nominal model."""
     if path is None:
@@ -297,16 +332,9 @@ def load_model(path: str | Path | None = None) -> NominalModel:
         source = f"autoinsert/data/{DEFAULT_MODEL_RESOURCE}"
     else:
         p = Path(path)
-        try:
-            text = p.read_text()
-        except OSError as exc:
-            raise ModelError(f"cannot read model file {str(p)!r}: {exc.strerror}") from None
+        text = read_text_file(p, "model file")
         source = str(p)
-    try:
-        raw = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ModelError(f"{source}: not valid YAML ({exc})") from None
-    return model_from_dict(raw, source)
+    return model_from_dict(parse_yaml(text, source), source)
 
 
 _DEFAULT: NominalModel | None = None

@@ -19,10 +19,11 @@ import numpy as np
 from ..measurement_logs import PoseLog
 from .interface import RobotInterface
 from .joint_moves import JointMover
-from .kinematics import check_joint_vector
+from .kinematics import Kinematics, check_joint_vector
 from .model import NominalModel, default_model
 
-__all__ = ["MEASUREMENT_RANGE_DEG", "DEFAULT_PAYLOADS", "Sighter", "sample_configurations", "measure_on_arm"]
+__all__ = ["MEASUREMENT_RANGE_DEG", "MIN_REACH_M", "MIN_HEIGHT_M", "DEFAULT_PAYLOADS", "Sighter", "sample_configurations",
+           "arm_configurations", "measure_on_arm"]
 
 # Joint ranges of the measured poses: the arm's working region in front of the base.
 MEASUREMENT_RANGE_DEG = ((-60, 60), (-60, 20), (40, 130), (-85, 60), (-60, 60), (-90, 90))
@@ -41,6 +42,28 @@ def sample_configurations(n: int, rng: np.random.Generator) -> np.ndarray:
 #: (45 kg on joint 6's axis), so that the GEC's elastic terms see two loads. Not the plate: over the design's poses
 #: an 18 kg plate a metre long sweeps into the fixture (it does on the emulator).
 DEFAULT_PAYLOADS = ("empty", "heavy")
+
+
+#: the nearest the tool may come to joint 1's axis [m], and the lowest it may go below the shoulder [m], in a
+#: design for the arm itself: folded back over its base (1 cm from the axis) or reaching 0.8-0.9 m down, the
+#: emulated arm's wrist ran away under both controllers until the frozen-encoder monitor stopped it; a real
+#: survey sights the tool in front of the arm, around the work, not under the shoulder or in the floor
+MIN_REACH_M = 0.6
+MIN_HEIGHT_M = -0.6
+
+
+def arm_configurations(n: int, rng: np.random.Generator, model: NominalModel | None = None) -> np.ndarray:
+    """``n`` configurations for a survey on the arm itself: drawn as :func:`sample_configurations` draws them,
+    keeping those whose tool is at least :data:`MIN_REACH_M` from joint 1's axis and no lower than
+    :data:`MIN_HEIGHT_M`."""
+    kin = Kinematics(model or default_model())
+    out: list[np.ndarray] = []
+    while len(out) < n:
+        for q in sample_configurations(n, rng):
+            p = kin.frame_pose(q, "tool").position_m
+            if len(out) < n and float(np.hypot(p[0], p[1])) >= MIN_REACH_M and p[2] >= MIN_HEIGHT_M:
+                out.append(q)
+    return np.array(out)
 
 
 def measure_on_arm(robot: RobotInterface, sight: Sighter, q_design_rad: np.ndarray, *,

@@ -72,6 +72,12 @@ class _Element(ET.Element):
     line = 0
 
 
+def _shown(v: object, limit: int = 60) -> str:
+    """``repr(v)``, cut short for an error message."""
+    text = repr(v)
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
 def _parse(path: Path) -> ET.Element:
     """The file's elements (comments dropped), each with the line it starts on."""
     try:
@@ -113,7 +119,7 @@ class _Importer:
 
     def fail(self, e: ET.Element, why: str) -> ModelError:
         name = e.get("name")
-        what = f"{e.tag} {name!r}" if name else e.tag
+        what = f"{e.tag} {_shown(name)}" if name else e.tag
         return ModelError(f"{self.path}:{getattr(e, 'line', 0)}: {what}: {why}")
 
     def children(self, e: ET.Element) -> list[ET.Element]:
@@ -121,7 +127,8 @@ class _Importer:
 
     def tree(self, tree_id: str, at: ET.Element) -> py_trees.behaviour.Behaviour:
         if tree_id not in self.trees:
-            raise self.fail(at, f"no BehaviorTree with ID {tree_id!r}; the file has {', '.join(map(str, self.trees))}")
+            raise self.fail(at, f"no BehaviorTree with ID {_shown(tree_id)}; the file has "
+                                f"{', '.join(_shown(t, 40) for t in self.trees)}")
         if tree_id in self._stack:
             raise self.fail(at, f"sub-tree {tree_id!r} includes itself")
         body = self.children(self.trees[tree_id])
@@ -326,4 +333,7 @@ def load_btcpp_tree(path: str | Path, params: InsertionParams | None = None) -> 
         if len(imp.trees) != 1:
             raise ModelError(f"{p}: {len(imp.trees)} BehaviorTrees and no main_tree_to_execute to choose one")
         main = next(iter(imp.trees))
-    return imp.tree(str(main), root)
+    try:
+        return imp.tree(str(main), root)
+    except RecursionError:
+        raise ModelError(f"{p}: the tree is nested too deeply to build (more than a few hundred levels)") from None

@@ -6,9 +6,8 @@ from pathlib import Path
 from typing import Callable
 
 import py_trees
-import yaml
 
-from ..robot.model import ModelError
+from ..robot.model import ModelError, parse_yaml, read_text_file
 from ..skills import InsertionParams
 from ..skills.context import backend_params
 from .compliant import compliant_tree
@@ -48,10 +47,5 @@ def load_params(path: str | Path | None, backend: str | None = None) -> Insertio
     if path is None:
         return backend_params(backend)
     p = Path(path)
-    try:
-        raw = yaml.safe_load(p.read_text())
-    except OSError as exc:
-        raise ModelError(f"cannot read tree config {str(p)!r}: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise ModelError(f"{p}: not valid YAML ({exc})") from None
+    raw = parse_yaml(read_text_file(p, "tree config"), str(p))
     return backend_params(backend, raw)

@@ -100,7 +100,7 @@ class CampaignConfig:
             raise ValueError(f"CampaignConfig.misalignment: expected a Misalignment, got {self.misalignment!r}")
         try:
             base = json.loads(self.config_json)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, RecursionError):
             raise ValueError(f"--config: expected a JSON object of tree parameters, got {self.config_json!r}") from None
         if not isinstance(base, dict):
             raise ValueError(f"--config: expected a JSON object of tree parameters, got {self.config_json!r}")

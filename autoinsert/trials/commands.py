@@ -85,17 +85,16 @@ def _tree_config(text: str) -> str:
         return t
     from pathlib import Path
 
-    import yaml
+    from ..robot.model import parse_yaml
 
     path = Path(t)
     if not path.is_file():
         raise ValueError(f"--config: {text!r} is neither a JSON object nor a readable file")
     try:
-        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
+        data = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise ValueError(f"--config: cannot read {text!r} ({exc})") from None
-    except yaml.YAMLError as exc:
-        raise ValueError(f"--config: {text!r} is not valid YAML ({exc})") from None
+    raw = parse_yaml(data, f"--config {text!r}", ValueError)
     if raw is None:
         raw = {}
     if not isinstance(raw, dict):

@@ -243,7 +243,7 @@ def parse_clearances(text: str) -> tuple[float, ...]:
 def _json_scalar(text: str) -> Any:
     try:
         v = json.loads(text)
-    except ValueError:
+    except (ValueError, RecursionError):  # not JSON (or nested too deeply to read): the text itself
         return text
     if isinstance(v, float) and not math.isfinite(v):
         raise ValueError(f"--sweep: {text!r} is not a finite value")

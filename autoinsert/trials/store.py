@@ -23,6 +23,7 @@ or foreign file is refused untouched.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import os
 import sqlite3
@@ -174,6 +175,29 @@ class TrialRow:
     error: str | None
 
 
+_CAMPAIGN_COLUMNS = ("id", "config_hash", "tree", "sim", "trial_fn", "config_json", "seed", "n", "n_points",
+                     "project_version", "created")
+_TRIAL_NAMES = ("id", "campaign_id", "point", "trial_index", "seed", "clearance_m", "config_json",
+                *("d" + a for a in AXES), "success", "failure_mode", "sim_time_s", "wall_time_s", "peak_force_n",
+                "force_limit_n", "ticks", "path_length_m", "error", "finished")
+_LAYOUT = {"meta": ("key", "value"), "campaign": _CAMPAIGN_COLUMNS, "trial": _TRIAL_NAMES}
+
+
+def _check_layout(con: sqlite3.Connection, p: Path) -> None:
+    """Refuse (:class:`StoreError`) a store whose tables are not this version's: a table or a column missing.
+    Reads only."""
+    for table, columns in _LAYOUT.items():
+        try:
+            have = {row[1] for row in con.execute(f"PRAGMA table_info({table})")}
+        except sqlite3.Error as exc:
+            raise StoreError(f"cannot read store {str(p)!r}: {exc}") from None
+        missing = [c for c in columns if c not in have]
+        if missing:
+            what = f"no {table} table" if not have else f"no column {missing[0]} in its {table} table"
+            raise StoreError(f"store {str(p)!r} has {what}: it was not written by this autoinsert version (store "
+                             f"schema version {SCHEMA_VERSION}); use a new --store, or the version that wrote it")
+
+
 class TrialStore:
     """An open store. Use :meth:`open` (checks compatibility first); close it (or use ``with``)."""
 
@@ -202,13 +226,24 @@ class TrialStore:
                 con = sqlite3.connect(f"{p.resolve().as_uri()}?mode={mode}", uri=True, timeout=30.0,
                                       isolation_level=None)
                 con.execute("PRAGMA query_only = ON")
-            except sqlite3.Error as exc:
+                _check_layout(con, p)
+            except (sqlite3.Error, StoreError) as exc:
+                with contextlib.suppress(UnboundLocalError, sqlite3.Error):
+                    con.close()
+                if isinstance(exc, StoreError):
+                    raise
                 raise StoreError(f"cannot open store {str(p)!r}: {exc}") from None
             return cls(con, p, True)
         if not p.parent.exists():
             raise StoreError(f"cannot create store {str(p)!r}: directory {str(p.parent)!r} does not exist")
         try:
             con = sqlite3.connect(p, timeout=30.0, isolation_level=None)
+            if exists:
+                try:
+                    _check_layout(con, p)  # before anything is written: a refused store stays as it was
+                except StoreError:
+                    con.close()
+                    raise
             con.execute("PRAGMA journal_mode = WAL")
             con.execute("PRAGMA synchronous = NORMAL")  # WAL + NORMAL: durable against a killed process
             con.execute("PRAGMA foreign_keys = ON")
@@ -239,21 +274,33 @@ class TrialStore:
         self.close()
 
     # -- campaigns -------------------------------------------------------------------------------------------
+    def _fetch(self, sql: str, args: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
+        """The rows of a query; a damaged file is a :class:`StoreError`."""
+        try:
+            return self._con.execute(sql, args).fetchall()
+        except sqlite3.Error as exc:
+            raise StoreError(f"cannot read store {str(self.path)!r}: {exc}") from None
+
+    def _campaign_rows(self, where: str = "", args: tuple[Any, ...] = ()) -> list[CampaignRow]:
+        # the columns by name: a store whose campaign table has more than these still reads
+        rows = self._fetch(f"SELECT {', '.join(_CAMPAIGN_COLUMNS)} FROM campaign {where} ORDER BY id", args)
+        return [CampaignRow(*row) for row in rows]
+
     def campaign_by_hash(self, config_hash: str) -> CampaignRow | None:
         """The campaign with this configuration hash, if stored."""
-        row = self._con.execute("SELECT * FROM campaign WHERE config_hash = ?", (config_hash,)).fetchone()
-        return CampaignRow(*row) if row else None
+        rows = self._campaign_rows("WHERE config_hash = ?", (config_hash,))
+        return rows[0] if rows else None
 
     def campaigns(self) -> list[CampaignRow]:
         """All campaigns, oldest first."""
-        return [CampaignRow(*r) for r in self._con.execute("SELECT * FROM campaign ORDER BY id")]
+        return self._campaign_rows()
 
     def campaign(self, campaign_id: int) -> CampaignRow:
         """The campaign with this id."""
-        row = self._con.execute("SELECT * FROM campaign WHERE id = ?", (campaign_id,)).fetchone()
-        if not row:
+        rows = self._campaign_rows("WHERE id = ?", (campaign_id,))
+        if not rows:
             raise StoreError(f"store {str(self.path)!r} has no campaign {campaign_id}")
-        return CampaignRow(*row)
+        return rows[0]
 
     def ensure_campaign(self, *, config_hash: str, tree: str, sim: str, trial_fn: str, config_json: str, seed: int,
                         n: int, n_points: int, project_version: str) -> tuple[CampaignRow, bool]:
@@ -279,8 +326,8 @@ class TrialStore:
     # -- trials ----------------------------------------------------------------------------------------------
     def done_keys(self, campaign_id: int) -> set[tuple[int, int]]:
         """``(point, trial_index)`` of the campaign's stored trials."""
-        return {(p, i) for p, i in self._con.execute(
-            "SELECT point, trial_index FROM trial WHERE campaign_id = ?", (campaign_id,))}
+        return {(p, i) for p, i in self._fetch("SELECT point, trial_index FROM trial WHERE campaign_id = ?",
+                                               (campaign_id,))}
 
     _TRIAL_COLUMNS = ("campaign_id, point, trial_index, seed, clearance_m, config_json, "
                       + ", ".join("d" + a for a in AXES)
@@ -307,8 +354,8 @@ class TrialStore:
     def count(self, campaign_id: int | None = None) -> int:
         """Number of stored trials (of one campaign, or all)."""
         if campaign_id is None:
-            return self._con.execute("SELECT COUNT(*) FROM trial").fetchone()[0]
-        return self._con.execute("SELECT COUNT(*) FROM trial WHERE campaign_id = ?", (campaign_id,)).fetchone()[0]
+            return self._fetch("SELECT COUNT(*) FROM trial")[0][0]
+        return self._fetch("SELECT COUNT(*) FROM trial WHERE campaign_id = ?", (campaign_id,))[0][0]
 
     def trials(self, campaign_id: int, *, max_index: int | None = None) -> Iterator[TrialRow]:
         """The campaign's stored trials ordered by point and index (``trial_index < max_index`` if given)."""
@@ -319,15 +366,27 @@ class TrialStore:
             q += " AND trial_index < ?"
             args.append(max_index)
         q += " ORDER BY point, trial_index"
-        cur = self._con.execute(q, args)
-        names = [d[0] for d in cur.description]
-        for raw in cur:
-            r = dict(zip(names, raw))
-            spec = TrialSpec(tree=camp.tree, sim=camp.sim, clearance_m=r["clearance_m"],
-                             misalign=tuple(r["d" + a] for a in AXES),  # type: ignore[arg-type]
-                             seed=r["seed"], config_json=r["config_json"])
-            result = TrialResult(success=bool(r["success"]), failure_mode=r["failure_mode"],
-                                 sim_time_s=r["sim_time_s"], wall_time_s=r["wall_time_s"],
-                                 peak_force_n=r["peak_force_n"], force_limit_n=r["force_limit_n"],
-                                 ticks=r["ticks"], path_length_m=r["path_length_m"])
-            yield TrialRow(campaign_id, r["point"], r["trial_index"], spec, result, r["error"])
+        cur: sqlite3.Cursor | None = None
+        try:
+            cur = self._con.execute(q, args)
+            names = [d[0] for d in cur.description]
+            for raw in cur:
+                r = dict(zip(names, raw))
+                try:
+                    spec = TrialSpec(tree=camp.tree, sim=camp.sim, clearance_m=r["clearance_m"],
+                                     misalign=tuple(r["d" + a] for a in AXES),  # type: ignore[arg-type]
+                                     seed=r["seed"], config_json=r["config_json"])
+                    result = TrialResult(success=bool(r["success"]), failure_mode=r["failure_mode"],
+                                         sim_time_s=r["sim_time_s"], wall_time_s=r["wall_time_s"],
+                                         peak_force_n=r["peak_force_n"], force_limit_n=r["force_limit_n"],
+                                         ticks=r["ticks"], path_length_m=r["path_length_m"])
+                except (ValueError, TypeError) as exc:
+                    which = f"campaign {campaign_id} trial {r.get('trial_index')!r:.20}"
+                    raise StoreError(f"store {str(self.path)!r}: {which} cannot be read ({exc}); use the autoinsert "
+                                     "version that wrote it") from None
+                yield TrialRow(campaign_id, r["point"], r["trial_index"], spec, result, r["error"])
+        except sqlite3.Error as exc:
+            raise StoreError(f"cannot read store {str(self.path)!r}: {exc}") from None
+        finally:  # a statement left open keeps the file locked, even after the store is closed
+            if cur is not None:
+                cur.close()

@@ -105,7 +105,7 @@ def test_corrupt_line_in_the_middle(trace_copy: Path) -> None:
     ({"k": 50, "t": -1.0}, "time goes back"),
     ({"k": 50, "t": 0.5, "s": {"99": "R"}}, "unknown node"),
     ({"k": 50, "t": 0.5, "s": {"1": "X"}}, "unknown status"),
-    ({"k": 50, "t": 0.5, "w": [1, 2]}, "not a list of 6 numbers"),
+    ({"k": 50, "t": 0.5, "w": [1, 2]}, "not a list of 6 finite numbers"),
     ([1, 2, 3], "not a tick"),
 ])
 def test_invalid_tick_is_reported(trace_copy: Path, bad, what: str) -> None:

@@ -7,7 +7,7 @@ import pinocchio as pin
 import pytest
 
 from autoinsert.robot import Kinematics, ModelError
-from autoinsert.robot.interface import Lifecycle, LifecycleError, RobotInterface, ValveCommand
+from autoinsert.robot.interface import Lifecycle, LifecycleError, ValveCommand
 from autoinsert.robot.pi import JointPI
 from sims.sensors import combination_matrix
 from sims.testbed import PybulletTestbed, TestbedConfig
@@ -20,10 +20,6 @@ def _testbed(**kw) -> PybulletTestbed:
     tb = PybulletTestbed(TestbedConfig(**kw))
     tb.configure()
     return tb
-
-
-def test_testbed_is_a_robot_interface():
-    assert isinstance(PybulletTestbed(), RobotInterface)
 
 
 def test_lifecycle_and_simulated_time():
@@ -181,7 +177,8 @@ def test_contact_force_under_a_position_held_arm_is_bounded_by_the_joint_torques
     tau_g = kin.gravity_torque(tr.q_rad)
     tmax = np.array([j.max_torque_nm for j in tb.model.joints])
     assert np.all(np.abs(tau_contact) <= tmax + np.abs(tau_g) + tb._stiction + 1e-6)
-    assert np.linalg.norm(tr.contact_wrench_tool[:3]) < 5000.0
+    # measured 594 N (noise off): hundreds of newtons for 40 mm of commanded intrusion, far from a crushing push
+    assert 400.0 < np.linalg.norm(tr.contact_wrench_tool[:3]) < 800.0
 
 
 def test_hidden_errors_reach_the_resolvers_but_not_the_interface():

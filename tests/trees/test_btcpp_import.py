@@ -106,7 +106,7 @@ def test_sub_trees_are_inlined(tmp_path) -> None:
      r"SensorOk 'Sensors sane\?': unknown port 'gain' \(this node has no ports\)"),
     (lambda t: t.replace("</Fallback>", "</Fallbak>"), r"\.xml:\d+: not well-formed XML \(mismatched tag"),
     (lambda t: t.replace('main_tree_to_execute="exploratory"', 'main_tree_to_execute="other"'),
-     r"no BehaviorTree with ID 'other'; the file has exploratory"),
+     r"no BehaviorTree with ID 'other'; the file has 'exploratory'"),
 ])
 def test_problems_name_the_file_line_and_node(edit, message, tmp_path) -> None:
     path = _export("exploratory", tmp_path)

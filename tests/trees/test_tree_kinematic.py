@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from autoinsert.fixture import ReceptacleGeometry, seat_check
-from autoinsert.runner import FAILURE_MODES, run_insertion, run_trial, simulate
+from autoinsert.runner import run_insertion, run_trial, simulate
 from autoinsert.skills.context import KEYS, backend_params, rotation_about
 from autoinsert.trials.spec import TrialSpec
 from sims.kinematic import KinematicConfig, KinematicSim, box_depths, hover_pose
@@ -32,15 +32,17 @@ def test_exploratory_inserts_at_1mm_clearance(misalign, seed):
 def test_direct_baseline_ends_with_a_named_outcome():
     rec = ReceptacleGeometry(misalign=(0.004, -0.003, 0.002, 0.3 * DEG, -0.2 * DEG, 0.8 * DEG))
     out = simulate("direct", "kinematic", rec, seed=1)
-    assert out.success or out.failure_mode in FAILURE_MODES
-    assert out.peak_force_n < out.force_limit_n
+    # seeded: the one-shot correction lands the plate on a rail's edge (the thesis' first algorithm's failure)
+    assert not out.success and out.failure_mode == "hung" and out.tree_status == "FAILURE"
+    assert out.detail.startswith("tree failed (hung); truth: a corner is")
+    assert out.ticks == 1010 and out.peak_force_n < out.force_limit_n
 
 
 def test_run_trial_uses_the_backend_defaults_and_the_config():
     spec = TrialSpec("exploratory", "kinematic", 0.001, (0.003, 0.002, -0.001, 0.0, 0.0, 0.5 * DEG), 7,
                      '{"max_attempts":4}')
     r = run_trial(spec)
-    assert r.success and r.failure_mode is None and r.ticks > 0
+    assert r.success and r.failure_mode is None and r.ticks == 1083
     again = run_trial(spec)
     assert again.outcome() == r.outcome()  # seeded: the same spec gives the same trial
 

@@ -84,7 +84,7 @@ def _cmd_theodolite(args: argparse.Namespace) -> int:
 
     from ...measurement_logs import write_pose_log
     from ..model import default_model
-    from ..theodolite import measure_on_arm, sample_configurations
+    from ..theodolite import arm_configurations, measure_on_arm
     from .connect import link_kind, open_robot
     from .observer import stage
 
@@ -108,7 +108,7 @@ def _cmd_theodolite(args: argparse.Namespace) -> int:
             input(f"Put the {payload} payload in the jaws ({spec.mass_kg:g} kg); press Enter when done ")
 
         sight = _operator_sighter
-    q = sample_configurations(args.n, np.random.default_rng(args.seed))
+    q = arm_configurations(args.n, np.random.default_rng(args.seed))
     robot = open_robot(args.link)
     try:
         robot.configure()

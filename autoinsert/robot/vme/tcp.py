@@ -204,15 +204,32 @@ class TcpLink:
         return answer
 
     def _json_reply(self, length: int) -> dict[str, Any]:
+        """The JSON object of ``length`` bytes that follows a TRUTH or STAGE reply; anything else is a
+        :class:`VmeError` (and the link is down: the byte stream is no longer in step with the requests)."""
         sock = self._sock
         assert sock is not None
         data = bytearray()
-        while len(data) < length:
-            chunk = sock.recv(length - len(data))
-            if not chunk:
-                raise VmeError(Status.DISCONNECTED, f"the emulator at {self.url} closed the connection")
-            data += chunk
-        return json.loads(data.decode())
+        try:
+            while len(data) < length:
+                chunk = sock.recv(length - len(data))
+                if not chunk:
+                    raise ConnectionResetError("connection closed by the emulator")
+                data += chunk
+        except socket.timeout:
+            self._broken = f"no JSON reply within {(sock.gettimeout() or 0) * 1e3:.0f} ms"
+            raise VmeError(Status.TIMEOUT, f"the VME link to {self.url} timed out ({self._broken})") from None
+        except OSError as exc:
+            self._broken = str(exc.strerror or exc)
+            raise VmeError(Status.DISCONNECTED, f"the VME link to {self.url} failed: {self._broken}") from None
+        try:
+            answer = json.loads(data.decode())
+        except (UnicodeDecodeError, ValueError, RecursionError):
+            answer = None
+        if not isinstance(answer, dict):
+            self._broken = "a malformed JSON reply"
+            raise VmeError(Status.PROTOCOL,
+                           f"the emulator at {self.url} sent {length} bytes that are not a JSON object")
+        return answer
 
     def _close_socket(self) -> None:
         if self._sock is not None:

@@ -12,16 +12,6 @@ from autoinsert.cli import main
 from sims.vme_emulator import running_emulator
 
 
-@pytest.fixture(scope="module")
-def sim_files(tmp_path_factory):
-    from sims.testbed_arm import default_gec, default_wrist_calibration
-
-    d = tmp_path_factory.mktemp("simcal")
-    default_wrist_calibration().save(d / "wrist.json")
-    default_gec().save(d / "gec.json")
-    return str(d / "wrist.json"), str(d / "gec.json")
-
-
 def _err(capsys):
     return capsys.readouterr().err.strip()
 
@@ -35,8 +25,8 @@ def test_a_vme_run_without_the_arms_calibrations_is_refused(capsys):
     assert "--gec FILE missing" in _err(capsys)
 
 
-def test_simulator_calibrations_are_refused_unless_allowed_on_the_emulator(sim_files, capsys):
-    wrist, gec = sim_files
+def test_simulator_calibrations_are_refused_unless_allowed_on_the_emulator(sim_calibration_files, capsys):
+    wrist, gec = sim_calibration_files
     argv = ["run", "exploratory", "--robot", "vme", "--wrist", wrist, "--gec", gec]
     assert main(argv + ["--link", "tcp://127.0.0.1:9"]) == 2
     err = _err(capsys)
@@ -49,8 +39,8 @@ def test_simulator_calibrations_are_refused_unless_allowed_on_the_emulator(sim_f
     assert "--allow-sim-calibration is for emulator links only" in _err(capsys)
 
 
-def test_simulated_receptacle_options_are_refused_on_hardware(sim_files, capsys):
-    wrist, gec = sim_files
+def test_simulated_receptacle_options_are_refused_on_hardware(sim_calibration_files, capsys):
+    wrist, gec = sim_calibration_files
     argv = ["run", "exploratory", "--robot", "vme", "--link", "vme:///dev/bus/vme", "--wrist", wrist, "--gec", gec]
     assert main(argv + ["--misalign", "-3,0,0,0,0,0"]) == 2
     assert "--misalign places a simulated receptacle" in _err(capsys)

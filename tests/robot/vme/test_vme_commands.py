@@ -74,17 +74,6 @@ def test_bad_input_is_a_value_error_with_a_sentence(argv, message):
         args.func(args)
 
 
-@pytest.fixture(scope="module")
-def sim_calibration_files(tmp_path_factory):
-    """The testbed's own calibrations (identified on the simulator, and recorded so), as files."""
-    from sims.testbed_arm import default_gec, default_wrist_calibration
-
-    d = tmp_path_factory.mktemp("simcal")
-    default_wrist_calibration().save(d / "wrist.json")
-    default_gec().save(d / "gec.json")
-    return str(d / "wrist.json"), str(d / "gec.json")
-
-
 def test_autoinsert_run_drives_an_insertion_through_the_register_path(emulator_process, sim_calibration_files, capsys):
     """`autoinsert run TREE --robot vme --link tcp://...`: the same tree and BSC+GEC layer, over the emulator (with
     the simulator's calibrations, which an emulator run takes only when told to)."""
