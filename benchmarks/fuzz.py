@@ -50,7 +50,8 @@ def _signature(exc: BaseException) -> str:
     where = next((f"{Path(f.filename).name}:{f.lineno}" for f in reversed(tb)
                   if "tests/fuzz" not in f.filename and "hypothesis" not in f.filename), "")
     first = (str(exc).strip().splitlines() or [""])[0]
-    first = re.sub(r"\d+", "N", re.sub(r"/tmp/autoinsert-fuzz-\w+/", "", first))[:120]
+    first = re.sub(r"/tmp/autoinsert-fuzz-\w+/", "", first)
+    first = re.sub(r"\d+", "N", re.sub(r"(0x|\\x)[0-9a-fA-F]+", r"\1N", first))[:120]
     return f"{type(exc).__name__}: {first}" + (f" [{where}]" if where else "")
 
 

@@ -48,4 +48,8 @@ def load_params(path: str | Path | None, backend: str | None = None) -> Insertio
         return backend_params(backend)
     p = Path(path)
     raw = parse_yaml(read_text_file(p, "tree config"), str(p))
+    if isinstance(raw, dict):
+        odd = next((k for k in raw if not isinstance(k, str)), None)
+        if odd is not None or None in raw:  # YAML keys may be numbers or null; parameter names are text
+            raise ModelError(f"{p}: tree parameter names are text, got {odd!r}")
     return backend_params(backend, raw)

@@ -217,7 +217,8 @@ def _validate_with_trial_module(cfg: CampaignConfig) -> None:
         try:
             InsertionParams.from_mapping(p.config or None)
         except (ValueError, TypeError) as exc:
-            raise ValueError(f"tree parameters {p.config_json}: {exc}") from None
+            shown = p.config_json if len(p.config_json) <= 200 else p.config_json[:200] + "..."
+            raise ValueError(f"tree parameters {shown}: {exc}") from None
 
 
 #: A run whose first this-many trials all raise stops (the trial function is broken, not the trials).

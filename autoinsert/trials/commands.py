@@ -99,6 +99,10 @@ def _tree_config(text: str) -> str:
         raw = {}
     if not isinstance(raw, dict):
         raise ValueError(f"--config: {text!r} must hold a mapping of tree parameters, got {type(raw).__name__}")
+    nested = next((k for k, v in raw.items() if isinstance(v, (dict, list))), None)
+    if nested is not None:  # tree parameters are numbers and names; YAML aliases could make a list of millions
+        raise ValueError(f"--config: {text!r}: tree parameter {str(nested)[:40]!r} must be a number or a name, "
+                         "not a list or a mapping")
     try:
         return json.dumps(raw, allow_nan=False)
     except (TypeError, ValueError) as exc:

@@ -343,8 +343,10 @@ def mutated_tree(draw: st.DrawFn, seed: Any, max_ops: int = 3) -> Any:
         elif op == "delete":
             del parent[key]
         elif op == "add" and isinstance(parent, dict):
-            parent[draw(st.sampled_from(("extra", "format", "version", "id", "value", "")) | st.text(max_size=6))] = \
-                copy.deepcopy(draw(st.sampled_from(WEIRD_VALUES)))
+            # keys of other types too: YAML keeps them (JSON writes them as text)
+            key = draw(st.sampled_from(("extra", "format", "version", "id", "value", "", 1, 0, None, True, 2.5))
+                       | st.text(max_size=6))
+            parent[key] = copy.deepcopy(draw(st.sampled_from(WEIRD_VALUES)))
         elif op == "dup" and isinstance(parent, list):
             parent.insert(key, json.loads(json.dumps(parent[key])))
         elif op == "retype":
@@ -383,7 +385,7 @@ WEIRD_YAML = (
     b"!!python/object/apply:os.system ['true']\n", b"? [a, b]\n: 1\n", b"---\n...\n---\n", b"- - - - -\n",
     b"a: !!binary aGVsbG8=\n", b"a: 2001-12-14t21:59:43.10-05:00\n", b"a: 0o17\nb: 0x1F\nc: 1e3\nd: .inf\ne: .nan\n",
     b"[" * 700 + b"]" * 700, b"{a: " * 600 + b"1" + b"}" * 600, b"\t- x\n", b"a: b: c\n", b"%YAML 9.9\n---\na\n",
-    b"1: one\n2: two\nroll_deg: 1\n", b"null\n", b"[]\n", b"'x'\n", b"~: 1\n",
+    b"1: one\n2: two\nroll_deg: 1\n", b"1: one\nzz: two\n", b"null\n", b"[]\n", b"'x'\n", b"~: 1\n",
 )
 #: JSON that strict readers have to survive
 WEIRD_JSON = (

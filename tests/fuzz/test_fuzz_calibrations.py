@@ -213,3 +213,20 @@ def test_defect_wrist_huge_matrix_warns():
             with pytest.raises(WristCalibrationError) as exc:
                 WristCalibration.load(p)
         assert_sentence(exc.value, names=str(p))
+
+
+@pytest.mark.parametrize("edit", [
+    lambda d: d.update(fit=None),  # AttributeError: 'NoneType' object has no attribute 'items'
+    lambda d: d.update(fit="ok"),
+    lambda d: d["noise_std_per_reading"].append(0.01),  # seven values were accepted
+    lambda d: d.update(noise_std_per_reading="abcdef"),  # six letters were accepted
+], ids=["fit-null", "fit-text", "noise-seven", "noise-text"])
+def test_defect_wrist_malformed_fit_or_noise(edit):
+    """``fit`` that is not an object raised AttributeError; a noise figure list that is not six numbers was
+    accepted as it was."""
+    doc = copy.deepcopy(wrist_seed())
+    edit(doc)
+    with input_file(json.dumps(doc).encode(), "wrist.json") as p:
+        with pytest.raises(WristCalibrationError) as exc:
+            WristCalibration.load(p)
+        assert_sentence(exc.value, names=str(p))

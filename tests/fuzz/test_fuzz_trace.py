@@ -44,7 +44,11 @@ def mutated_lines(draw: st.DrawFn, text: str) -> bytes:
     """One line of a trace (often the header or the first tick) with its JSON mutated."""
     lines = text.splitlines(keepends=True)
     k = draw(st.sampled_from((0, 1, len(lines) - 1)) | st.integers(0, len(lines) - 1))
-    lines[k] = dump_json(draw(mutated_tree(json.loads(lines[k])))).decode() + "\n"
+    try:
+        doc = json.loads(lines[k])
+    except (ValueError, RecursionError):  # an earlier mutation made the line something else: that is the case
+        return text.encode()
+    lines[k] = dump_json(draw(mutated_tree(doc))).decode() + "\n"
     return "".join(lines).encode()
 
 

@@ -222,3 +222,29 @@ def test_defect_overlay_effect_id_not_a_string():
     with input_file(b"effects:\n  - {id: [joint_offset], where: 1, value: 0.1}\n", "o.yaml") as p:
         with pytest.raises(OverlayError, match="unknown effect id"):
             load_overlay(p, default_model())
+
+
+def test_defect_trials_config_yaml_aliases_hang():
+    """``trials --config FILE`` turned the YAML into JSON, expanding aliases: nine levels of nine aliases made a
+    list of 130 million items (a hang, then the memory); a tree parameter that is a list is now refused."""
+    with input_file(WEIRD_YAML[1], "params.yaml") as p:
+        with bounded(10.0, "trials --config with aliases"):
+            assert_cli_error(["trials", "exploratory", "--config", str(p), "--store", str(p.parent / "no" / "t.db")])
+
+
+def test_defect_trials_config_error_quotes_whole_config():
+    """A refused ``trials --config`` quoted the whole configuration as JSON: a line of 4000 characters for a large
+    one (the fuzzing's was 400 mappings deep; this one has a long value)."""
+    large = "roll_deg: 2\nnote: " + "x" * 4000 + "\n"
+    with input_file(large.encode(), "params.yaml") as p:
+        assert_cli_error(["trials", "exploratory", "--config", str(p), "--store", str(p.parent / "no" / "t.db")])
+
+
+def test_defect_tree_config_keys_of_mixed_types():
+    """A tree config with a number key beside a name (``1: one`` and ``zz: two``) made sorting the unknown keys
+    raise TypeError, a traceback from ``tree show --config``."""
+    with input_file(b"1: one\nzz: two\n", "params.yaml") as p:
+        with pytest.raises(ModelError) as exc:
+            load_params(p)
+        assert_sentence(exc.value, names=str(p))
+        assert_cli_error(["tree", "show", "exploratory", "--config", str(p)])
