@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING, Any, Callable, Mapping
 if TYPE_CHECKING:
     import numpy as np
 
+    from .faults import FaultTruth
     from .fixture import ReceptacleGeometry, SeatCheck
     from .robot.arm import CartesianArm
     from .skills.context import InsertionParams
@@ -72,12 +73,15 @@ class World:
 
     ``truth``: for a simulator, the true plate pose in the receptacle (4x4) for
     evaluation recorders (trace files); None where there is no truth to give.
-    Neither the judge nor the truth ever reaches the tree.
+    ``probe``: with a fault injected (the ``fault`` option of a simulator's
+    ``open_world``), the simulator's truth after the injection.
+    Neither the judge, the truth nor the probe ever reaches the tree.
     """
 
     arm: "CartesianArm"
     judge: "Callable[[], SeatCheck]"
     truth: "Callable[[], np.ndarray] | None" = None
+    probe: "FaultTruth | None" = None  # an injected fault's truth (autoinsert.faults), for judging the run
 
 
 @dataclass(frozen=True)

@@ -249,6 +249,18 @@ def _cmd_backends(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_faults(args: argparse.Namespace) -> int:
+    from .faults import KINDS
+
+    rows = [{"name": k.name, "description": k.description, "backends": list(k.backends)} for k in KINDS.values()]
+    if args.json:
+        print(json.dumps(rows))
+        return 0
+    for r in rows:
+        print(f"{r['name']:17s} {r['description']} ({', '.join(r['backends'])})")
+    return 0
+
+
 def _cmd_tree_show(args: argparse.Namespace) -> int:
     import py_trees
 
@@ -319,6 +331,10 @@ def build_parser() -> argparse.ArgumentParser:
     bk = sub.add_parser("backends", help="list the backends an insertion can run on (autoinsert/backends.py)")
     bk.add_argument("--json", action="store_true")
     bk.set_defaults(func=_cmd_backends)
+
+    fk = sub.add_parser("faults", help="list the faults `trials --faults` can inject (autoinsert/faults.py)")
+    fk.add_argument("--json", action="store_true")
+    fk.set_defaults(func=_cmd_faults)
 
     tree = sub.add_parser("tree", help="the insertion trees")
     tsub = tree.add_subparsers(dest="tree_command", required=True)

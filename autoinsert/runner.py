@@ -3,7 +3,9 @@
 :func:`run_insertion` is backend-free: it gets a :class:`CartesianArm`, the
 receptacle as the planner is told it is, and a ``judge`` that says whether
 the plate is truly seated (simulation truth; on hardware a person). The tree
-never sees the judge. :func:`run_trial` builds a simulated world for one
+never sees the judge. The arm runs under the fault monitors
+(:class:`~autoinsert.robot.monitored_arm.MonitoredArm`): the first fault they
+see stops the arm and ends the insertion (``fault``). :func:`run_trial` builds a simulated world for one
 campaign trial on a simulated backend (:mod:`autoinsert.backends`) and runs it.
 """
 
@@ -11,7 +13,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
@@ -19,8 +21,10 @@ import py_trees
 from py_trees.common import Status
 
 from . import backends
+from .faults import FaultSpec, judge_fault
 from .fixture import ReceptacleGeometry, SeatCheck
 from .robot.arm import CartesianArm
+from .robot.monitored_arm import MonitoredArm
 from .skills.context import KEYS, NAMESPACE, InsertionParams
 from .trees.registry import build_tree
 from .trees.sensing import Sensing
@@ -44,12 +48,20 @@ class InsertionOutcome:
     ticks: int
     path_length_m: float
     detail: str
+    faults: tuple[str, ...] = ()  # what the fault monitors saw (empty: none), which ended the run
+    fault_tick: int | None = None  # the arm's tick they saw it at
+    backed_off: bool = False  # the tree's back-off ran
+    fault: dict[str, object] | None = None  # an injected fault's record (autoinsert.faults.judge_fault)
 
     def as_json(self) -> dict[str, object]:
         keys = ("success", "failure_mode", "sim_time_s", "peak_force_n", "force_limit_n", "ticks")
         out: dict[str, object] = {k: getattr(self, k) for k in keys}
         out.update(tree_status=self.tree_status, wall_time_s=self.wall_time_s, path_length_m=self.path_length_m,
                    detail=self.detail)
+        if self.faults:
+            out.update(faults=list(self.faults), fault_tick=self.fault_tick)
+        if self.fault is not None:
+            out["injected_fault"] = self.fault
         return out
 
 
@@ -75,6 +87,7 @@ def run_insertion(
 ) -> InsertionOutcome:
     """Tick ``tree_name`` on ``arm`` until it succeeds or fails, then judge the plate."""
     params = params or InsertionParams()
+    arm = MonitoredArm(arm)
     wall0 = time.perf_counter()
     py_trees.blackboard.Blackboard.clear()  # the blackboard is global: nothing leaks between insertions
     root = build_tree(tree_name, params)
@@ -87,11 +100,14 @@ def run_insertion(
     path = 0.0
     last = sample.tool_pose[:3, 3].copy()
     ticks = 0
+    phase_slot = f"{NAMESPACE}/{KEYS.PHASE}"
+    backed_off = False
     while True:
         root.tick_once()
         for obs in observers:
             obs(root, sensing, ticks)
-        if root.status is not Status.RUNNING or sample.t_s > limit_s:
+        backed_off = backed_off or py_trees.blackboard.Blackboard.storage.get(phase_slot) == "backing off"
+        if root.status is not Status.RUNNING or sample.t_s > limit_s or arm.faults:
             break
         sample = arm.tick()
         sensing.ingest(sample)
@@ -103,10 +119,12 @@ def run_insertion(
     arm.hold()
     check = judge()
     left = py_trees.blackboard.Blackboard.get(f"{NAMESPACE}/{KEYS.FAILURE}")
-    tree_ok = root.status is Status.SUCCESS
+    tree_ok = root.status is Status.SUCCESS and not arm.faults
     mode = _failure_word(tree_ok, left, check)
     if sample.t_s > limit_s and not tree_ok:
         mode = "timeout"
+    if arm.faults:
+        mode, left = "fault", "fault: " + "; ".join(arm.faults)
     return InsertionOutcome(
         success=tree_ok and check.seated,
         failure_mode=mode,
@@ -118,6 +136,9 @@ def run_insertion(
         ticks=ticks,
         path_length_m=path,
         detail=check.detail if tree_ok else f"tree failed ({left or root.status.value}); truth: {check.detail}",
+        faults=arm.faults,
+        fault_tick=arm.fault_tick,
+        backed_off=backed_off,
     )
 
 
@@ -132,7 +153,8 @@ def run_trial(spec: "TrialSpecLike") -> "TrialResultLike":  # type: ignore[name-
 
     params = _params_from_json(spec.config_json, spec.sim)
     rec = ReceptacleGeometry(clearance_m=spec.clearance_m, misalign=tuple(spec.misalign))
-    out = simulate(spec.tree, spec.sim, rec, params, seed=spec.seed)
+    fault = FaultSpec.from_json(spec.fault_json) if spec.fault_json else None
+    out = simulate(spec.tree, spec.sim, rec, params, seed=spec.seed, fault=fault)
     return TrialResult(
         success=out.success,
         failure_mode=out.failure_mode,
@@ -142,25 +164,37 @@ def run_trial(spec: "TrialSpecLike") -> "TrialResultLike":  # type: ignore[name-
         force_limit_n=out.force_limit_n,
         ticks=out.ticks,
         path_length_m=out.path_length_m,
+        fault_json=None if out.fault is None else json.dumps(out.fault, sort_keys=True, separators=(",", ":")),
     )
 
 
 def simulate(tree: str, sim: str, receptacle: ReceptacleGeometry, params: InsertionParams | None = None, *,
-             seed: int = 0, observers: tuple[TickObserver, ...] = ()) -> InsertionOutcome:
+             seed: int = 0, observers: tuple[TickObserver, ...] = (),
+             fault: FaultSpec | None = None) -> InsertionOutcome:
     """Open the simulated backend ``sim`` (:mod:`autoinsert.backends`) around the true ``receptacle`` and run
     ``tree`` on it.
 
-    ``params`` None: that backend's defaults (:func:`autoinsert.backends.tree_params`).
+    ``params`` None: that backend's defaults (:func:`autoinsert.backends.tree_params`). ``fault``: one to
+    inject (:mod:`autoinsert.faults`); the outcome's ``fault`` is then its record.
     """
     if sim not in backends.sim_names():
         raise backends.BackendError(f"unknown simulator {sim!r}; known: {', '.join(backends.sim_names())}")
     if params is None:
         params = backends.tree_params(sim)
-    with backends.open_world(sim, receptacle, seed=seed) as world:
+    options = {} if fault is None else {"fault": fault}
+    with backends.open_world(sim, receptacle, seed=seed, **options) as world:
         if world.truth is not None:
             for obs in observers:  # trace recorders may record the true plate pose (evaluation only)
                 getattr(obs, "bind_truth", lambda truth: None)(world.truth)
-        return run_insertion(tree, world.arm, receptacle, world.judge, params, observers=observers)
+        out = run_insertion(tree, world.arm, receptacle, world.judge, params, observers=observers)
+        if fault is None or world.probe is None:
+            return out
+        record = judge_fault(fault, world.probe, detected_tick=out.fault_tick,
+                             detected_by=out.faults[0] if out.faults else "", success=out.success,
+                             failure_mode=out.failure_mode, backed_off=out.backed_off,
+                             force_limit_n=params.force_limit_n, window=params.average_window,
+                             period_s=world.arm.period_s)
+        return replace(out, fault=record)
 
 
 __all__ += ["simulate"]

@@ -275,6 +275,7 @@ class KinematicSim:
         self.admittance = Admittance(self._plate_in_tool)
         self._displacement: np.ndarray | None = None  # the admittance's, while a compliance is active
         self._last_wrench = np.zeros(6)
+        self._stopped = ""  # why the arm was stopped for good (a fault), or ""
         self._update_contacts()
 
     # ---------------------------------------------------------------- geometry
@@ -370,6 +371,8 @@ class KinematicSim:
         return self._tool.copy()
 
     def command(self, target: np.ndarray) -> None:
+        if self._stopped:
+            return
         T = np.asarray(target, dtype=float)
         if T.shape != (4, 4) or not np.isfinite(T).all():
             from autoinsert.robot.arm import TargetError
@@ -387,6 +390,8 @@ class KinematicSim:
         """The same admittance as the position layer's (:mod:`autoinsert.robot.compliance`), on this simulator's
         contact wrench: it displaces the goal the plate is moved towards. None: stiff again, the goal where
         the displacement had put it."""
+        if self._stopped:
+            return
         if self._displacement is not None:
             self._goal = self._goal @ self._displacement
         self.admittance.set(compliance)
@@ -394,6 +399,12 @@ class KinematicSim:
 
     def at_goal(self) -> bool:
         return bool(np.abs(self._set - self._goal).max() <= 1e-9)
+
+    def stop(self, reason: str) -> None:
+        """Stop for good (a fault): the plate stays where it is, later commands and compliance are ignored."""
+        self.comply(None)
+        self.hold()
+        self._stopped = reason
 
     def tick(self) -> ArmSample:
         dt = self.period_s
@@ -579,11 +590,18 @@ __all__ += ["hover_pose"]
 
 
 @contextmanager
-def open_world(receptacle: ReceptacleGeometry, *, seed: int = 0) -> Iterator[World]:
+def open_world(receptacle: ReceptacleGeometry, *, seed: int = 0, fault: object = None) -> Iterator[World]:
     """The kinematic backend's world (registered as ``kinematic``): the simulator around the true ``receptacle``,
-    judged and observed by its own truth."""
+    judged and observed by its own truth; ``fault``: an :class:`autoinsert.faults.FaultSpec` to inject."""
     ksim = KinematicSim(KinematicConfig(receptacle=receptacle, seed=seed))
-    yield World(ksim, lambda: seat_check(ksim.plate_pose_in_receptacle(), receptacle), ksim.plate_pose_in_receptacle)
+    judge = lambda: seat_check(ksim.plate_pose_in_receptacle(), receptacle)  # noqa: E731
+    if fault is None:
+        yield World(ksim, judge, ksim.plate_pose_in_receptacle)
+        return
+    from .faults import FaultyKinematic
+
+    arm = FaultyKinematic(ksim, fault)  # type: ignore[arg-type]
+    yield World(arm, judge, ksim.plate_pose_in_receptacle, probe=arm.probe)
 
 
 __all__ += ["open_world"]

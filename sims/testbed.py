@@ -30,6 +30,7 @@ from autoinsert.fixture import PlateGeometry, ReceptacleGeometry
 from autoinsert.robot.interface import Lifecycle, LifecycleMachine, RobotState, ValveCommand
 from autoinsert.robot.kinematics import Kinematics, check_joint_vector
 from autoinsert.robot.model import ModelError, NominalModel, default_model
+from autoinsert.robot.monitors import ADC_FULL_SCALE_V
 from autoinsert.robot.urdf import PAYLOAD_LINK, PYBULLET_FRAME_MASS_KG, Box, PayloadBody, urdf_from_model
 
 from .hydraulics import SERVOVALVE_MAX_A, FrictionParams, HydraulicParams, default_friction
@@ -176,6 +177,7 @@ class PybulletTestbed(LifecycleMachine):
             self._wmax.tolist(), self._tmax.tolist(), self._viscous.tolist(),
             self._stiction.tolist(), self._coulomb.tolist(),
         ))
+        self._joint_consts_nominal = list(self._joint_consts)
         self._stick_speed = float(self._friction.stick_speed_rad_s)
         if self._client is not None:
             pb.disconnect(self._client)
@@ -309,6 +311,20 @@ class PybulletTestbed(LifecycleMachine):
         self._require(Lifecycle.INACTIVE, Lifecycle.ACTIVE, what="set_hydraulics()")
         self._hydraulics_on = bool(on)
 
+    def set_supply_fraction(self, fraction: float) -> None:
+        """Simulator-only: the hydraulic supply at ``fraction`` of its pressure from now on (a fault; 1 is
+        nominal). The relief-limited stall torque scales with the pressure, the valves' flow (the speed at an
+        opening) with its square root, so the pressure-flow damping B with the square root too."""
+        if not (0.0 <= fraction <= 1.0):
+            raise ValueError(f"set_supply_fraction: expected a fraction in [0, 1], got {fraction!r}")
+        f, r = float(fraction), math.sqrt(float(fraction))
+        self._joint_consts = [(b * r, wmax * r, tmax * f, visc, stiction, coulomb)
+                              for b, wmax, tmax, visc, stiction, coulomb in self._joint_consts_nominal]
+
+    def wrist_bridge_map(self) -> np.ndarray:
+        """Simulator-only: the hidden 8x6 map from sensor-frame wrench to bridge volts (for injecting faults)."""
+        return np.asarray(self._wrist._bridge_map)
+
     # ---------------------------------------------------------------- physics
     def _substep(self, powered: bool, dt: float) -> None:
         c, arm, js = self._client, self._arm, self._joints
@@ -396,7 +412,7 @@ class PybulletTestbed(LifecycleMachine):
             tick=self._tick,
             q_rad=q_meas,
             base_wrench=base + self.config.base_noise.sample(rng),
-            wrist_bridges_v=self._wrist.bridges(sensed, rng),
+            wrist_bridges_v=np.clip(self._wrist.bridges(sensed, rng), -ADC_FULL_SCALE_V, ADC_FULL_SCALE_V),  # the ADC's range
             hydraulics_on=self._hydraulics_on,
         )
 

@@ -18,6 +18,7 @@ from typing import Callable, Iterator
 import numpy as np
 
 from autoinsert.backends import World
+from autoinsert.faults import FaultSpec
 from autoinsert.fixture import ReceptacleGeometry, SeatCheck, seat_check
 from autoinsert.perception.wrist import WristCalibration
 from sims.wrist_experiment import calibrate_wrist
@@ -28,6 +29,7 @@ from autoinsert.robot.kinematics import Kinematics
 from autoinsert.robot.sensed_arm import SensedArm
 
 from .accuracy import absolute_accuracy
+from .faults import FaultyRobot
 from .kinematic import hover_pose
 from .testbed import PybulletTestbed, TestbedConfig, payload_for
 from .true_arm import true_model
@@ -70,13 +72,16 @@ def start_joints(config: TestbedConfig, receptacle: ReceptacleGeometry) -> tuple
 
 @contextmanager
 def testbed_arm(receptacle: ReceptacleGeometry, *, seed: int = 0, controller: str = "bsc+gec",
-                release_s: float = 1.0, resolver_bits: int = 12) -> Iterator[tuple[SensedArm, Callable[[], SeatCheck]]]:
+                release_s: float = 1.0, resolver_bits: int = 12,
+                fault: FaultSpec | None = None) -> Iterator[tuple[SensedArm, Callable[[], SeatCheck]]]:
     """A configured, active testbed arm around the true ``receptacle``, and the judge of the result.
 
     The judge releases the arm's push first (it holds where it is for
     ``release_s``), then checks that the plate is seated. ``resolver_bits``:
     the resolvers' resolution (12 as shipped, 16 the thesis' upgrade); the
     controller knows it, and its GEC is calibrated with those resolvers.
+    ``fault``: one to inject under the robot interface (:class:`sims.faults.FaultyRobot`); its probe is the
+    arm's ``robot.probe``.
     """
     model = resolver_model(resolver_bits)
     base = TestbedConfig(model=model, receptacle=receptacle, seed=seed)
@@ -84,7 +89,8 @@ def testbed_arm(receptacle: ReceptacleGeometry, *, seed: int = 0, controller: st
     tb = PybulletTestbed(cfg)
     tb.configure()
     tb.activate()
-    arm = SensedArm(tb, default_wrist_calibration(), default_gec(resolver_bits), controller, model=model)
+    robot = tb if fault is None else FaultyRobot(tb, fault)
+    arm = SensedArm(robot, default_wrist_calibration(), default_gec(resolver_bits), controller, model=model)
 
     def judge() -> SeatCheck:
         arm.hold()
@@ -102,8 +108,9 @@ def testbed_arm(receptacle: ReceptacleGeometry, *, seed: int = 0, controller: st
 
 @contextmanager
 def open_world(receptacle: ReceptacleGeometry, *, seed: int = 0, resolver_bits: int = 12,
-               controller: str = "bsc+gec") -> Iterator[World]:
+               controller: str = "bsc+gec", fault: FaultSpec | None = None) -> Iterator[World]:
     """The pybullet backend's world (registered as ``pybullet``; ``pybullet16`` presets ``resolver_bits=16``):
     :func:`testbed_arm` as a :class:`~autoinsert.backends.World`. Trace recorders get no truth here."""
-    with testbed_arm(receptacle, seed=seed, controller=controller, resolver_bits=resolver_bits) as (arm, judge):
-        yield World(arm, judge)
+    with testbed_arm(receptacle, seed=seed, controller=controller, resolver_bits=resolver_bits,
+                     fault=fault) as (arm, judge):
+        yield World(arm, judge, probe=getattr(arm.robot, "probe", None))

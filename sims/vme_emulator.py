@@ -159,6 +159,7 @@ class VmeEmulator:
         if self.testbed.lifecycle.value == "inactive":
             self.testbed.activate()
         self.faults = FaultInjection()
+        self._overrun_done = False
         self._sight_rng = np.random.default_rng(cfg.testbed.seed + 7919)
         self.lock = threading.RLock()
         self._tb_lock = threading.Lock()
@@ -353,12 +354,21 @@ class VmeEmulator:
                 self._conv = (self.now(), first, last, values)
             elif off == ad.dout_offset:
                 self._adc_regs["dout"] = value & 0xFFFF
+                self._note_stop()
             return Status.OK
+
+    def _note_stop(self) -> None:
+        """An injected fault's truth notes the tick the supply was first cut after it (the world's view of its
+        detection)."""
+        if not self.energized:
+            getattr(self.testbed, "note_stopped", lambda: None)()
 
     # ---------------------------------------------------------------- world steps
     def _apply_outputs(self) -> tuple[tuple[float, ...], bool]:
         volts = tuple(float(v) for v in self._dac_out)
         energized = self.energized
+        if not energized:
+            self._note_stop()
         self.testbed.write(ValveCommand.clipped(np.array(volts)))
         self.testbed.set_hydraulics(energized)
         return volts, energized
@@ -402,6 +412,7 @@ class VmeEmulator:
                 self._dpram[lay.dac_addr(j)] = 0
             self._dac_out = np.zeros(lay.axes)
             self._adc_regs["dout"] = 0
+            self._note_stop()
 
     # ---------------------------------------------------------------- truth (observers only)
     def truth(self) -> dict[str, Any]:
@@ -469,7 +480,33 @@ class VmeEmulator:
         rec = ReceptacleGeometry(clearance_m=float(command.get("clearance_m", 0.001)), misalign=misalign)  # type: ignore[arg-type]
         base = replace(self.config.testbed, receptacle=rec, payload="plate", seed=int(command.get("seed", 0)), q0_rad=None)
         self._rebuild(replace(base, q0_rad=start_joints(base, rec)))
+        fault = command.get("fault")
+        if fault is not None:  # one fault from a tick on (autoinsert.faults): the world's, or the link's
+            from autoinsert.faults import FaultSpec
+
+            from .faults import FaultyRobot
+
+            spec = FaultSpec.from_json(json.dumps(fault))
+            with self.lock, self._tb_lock:
+                self.testbed = FaultyRobot(self.testbed, spec, timing=False)  # type: ignore[assignment]
+            self._overrun_done = False
         return {"placed": True}
+
+    def link_fault(self, peek: bool = False) -> str | float | None:
+        """What an injected link fault does to the controller's next reply: ``"drop"`` (the link is lost), a
+        delay [s] (late replies; an overrun is one late reply of its extra periods), or None. ``peek``: do
+        not use up the overrun's one late reply."""
+        spec = getattr(self.testbed, "spec", None)
+        if spec is None or not self.testbed.active:  # type: ignore[attr-defined]
+            return None
+        if spec.kind == "link_loss":
+            return "drop"
+        if spec.kind == "late_reply":
+            return spec.param("delay_ms") * 1e-3
+        if spec.kind == "overrun" and not self._overrun_done and not peek:
+            self._overrun_done = True
+            return (spec.param("periods") - 1) * self.period_s
+        return None
 
     def _rebuild_payload(self, command: dict[str, Any]) -> dict[str, Any]:
         from autoinsert.robot.urdf import PayloadBody
@@ -667,6 +704,8 @@ class EmulatorServer:
                     continue
                 if not data:
                     break
+                if role == ROLE_CONTROLLER and em.link_fault(peek=True) == "drop":
+                    continue  # the link is lost: the controller's requests never arrive
                 buf += data
                 pos = 0
                 out = bytearray()
@@ -714,6 +753,9 @@ class EmulatorServer:
                     else:
                         out += REPLY.pack(Status.REFUSED, 0, 0)
                 del buf[:pos]
+                fault = em.link_fault() if role == ROLE_CONTROLLER and out else None
+                if isinstance(fault, float):
+                    time.sleep(fault)
                 if out:
                     conn.sendall(out)
         except OSError:

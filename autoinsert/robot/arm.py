@@ -76,6 +76,11 @@ class CartesianArm(Protocol):
         """Has the set-point reached the goal?"""
         ...
 
+    def stop(self, reason: str) -> None:
+        """Stop all motion now, for good (a fault): on a hydraulic arm valves to zero and hydraulics off; the
+        arm follows no command after it (its ticks only read the sensors)."""
+        ...
+
     def tick(self) -> ArmSample:
         """One control period."""
         ...

@@ -23,7 +23,7 @@ import pinocchio as pin
 from .arm import TargetError
 from .gec import GECModel, apply_twist
 from .ik import IKError, solve_ik
-from .interface import RobotInterface, RobotState
+from .interface import RobotInterface, RobotState, ValveCommand
 from .joint_control import JointController
 from .kinematics import JointLimitError, Kinematics
 from .model import ModelError, NominalModel, default_model
@@ -120,6 +120,7 @@ class PositionLayer:
         self.displacement = np.eye(4)  # tool-frame displacement of the set-point (the admittance's offset)
         self.refusal = ""  # why the set-point last stopped short of its goal (a pose out of reach), or ""
         self._observers: list[Callable[[RobotState], None]] = []
+        self.last_command: ValveCommand | None = None  # the valve voltages written on the last tick
 
     @property
     def period_s(self) -> float:
@@ -203,7 +204,8 @@ class PositionLayer:
         except IKError as exc:
             self._goal = self._set.copy()
             self.refusal = f"target pose is out of reach: {exc}"
-        self.robot.write(self.controller.step(self.state, self._q_cmd))
+        self.last_command = self.controller.step(self.state, self._q_cmd)
+        self.robot.write(self.last_command)
         self.state = self.robot.read()
         for obs in self._observers:
             obs(self.state)

@@ -14,6 +14,12 @@ Both are passed in explicitly: where they were identified (the testbed, the
 emulator or the arm) is the caller's concern, recorded in each file's
 provenance. The wrist reading is zeroed against free-space readings taken at
 :meth:`SensedArm.start`, before any contact.
+
+Every tick the fault monitors (:mod:`autoinsert.robot.monitors`) check the
+bridges, the base sensor, the resolvers against the valve commands and the
+clock. On the first fault they see, or one the robot reports, the arm stops
+at once: the robot goes to its error state (valves to zero, hydraulics off)
+and from then on each tick only reads; every sample carries the faults.
 """
 
 from __future__ import annotations
@@ -27,7 +33,8 @@ from .cartesian import PositionLayer
 from .compliance import Admittance, Compliance
 from .gec import GECModel
 from .interface import RobotInterface, RobotState
-from .model import ModelError, NominalModel
+from .model import ModelError, NominalModel, default_model
+from .monitors import ADC_FULL_SCALE_V, ChannelMonitor, FrozenEncoderMonitor, JointMonitor
 
 __all__ = ["SensedArm", "REFERENCE_READINGS"]
 
@@ -58,13 +65,20 @@ class SensedArm:
         self._std = np.sqrt(np.diag(calibration.noise_model().covariance(1)))
         self.admittance = Admittance(PlateGeometry().plate_in_tool())
         self._last: ArmSample | None = None
+        nominal = model or default_model()
+        self._joints = JointMonitor(nominal, robot.period_s)
+        self._encoders = FrozenEncoderMonitor(nominal, nominal.resolver_step_rad, robot.period_s)
+        self._step_rad = nominal.resolver_step_rad
+        self._bridges = ChannelMonitor("wrist", ADC_FULL_SCALE_V)
+        self._base = ChannelMonitor("base", None)
+        self.faults: tuple[str, ...] = ()  # what stopped the arm (empty while it runs)
 
     def start(self) -> ArmSample:
         """Read the sensors, hold the current pose, and zero the wrist sensor on free-space readings."""
-        state = self.layer.start()
+        state = self._watch(self.layer.start())
         bridges = []
         for _ in range(REFERENCE_READINGS):
-            state = self.layer.tick()
+            state = self._step()
             bridges.append(state.wrist_bridges_v)
         self.compensator.set_reference(self.calibration.read(np.array(bridges)), state.q_rad)
         self._last = self._sample(state)
@@ -88,8 +102,43 @@ class SensedArm:
     def tick(self) -> ArmSample:
         if self._last is not None and self.admittance.compliance is not None:
             self.layer.displacement = self.admittance.step(self._last.wrench_tool, self.period_s)
-        self._last = self._sample(self.layer.tick())
+        self._last = self._sample(self._step())
         return self._last
+
+    def _frozen_resolver(self, state: RobotState, volts: np.ndarray | None) -> tuple[str, ...]:
+        """A valve driving a joint past everything that may hold it while its count does not move (the base
+        sensor says what the joint carries): :class:`~autoinsert.robot.monitors.FrozenEncoderMonitor`."""
+        if volts is None or not state.hydraulics_on:
+            self._encoders.armed = False
+            return ()
+        counts = np.round(np.asarray(state.q_rad) / self._step_rad).astype(np.int64)
+        j = self._encoders.update(counts, state.q_rad, state.base_wrench, volts)
+        return () if j is None else (f"resolver_frozen j{j + 1}",)
+
+    def stop(self, reason: str) -> None:
+        """Stop at once: the robot's error state (valves to zero, hydraulics off); ticks only read after it."""
+        if not self.faults:
+            self.faults = (reason,)
+            self.robot.error(reason)
+
+    def _step(self) -> RobotState:
+        """One period: the position layer's tick, or once stopped by a fault only a read."""
+        if self.faults:
+            self.layer.state = self.robot.read()
+            return self.layer.state
+        return self._watch(self.layer.tick())
+
+    def _watch(self, state: RobotState) -> RobotState:
+        """Run the monitors on ``state``; on a fault stop the arm (the robot's error state: hydraulics off)."""
+        u = self.layer.last_command
+        volts = None if u is None else np.asarray(u.dac_v)
+        seen = (*state.faults, *self._joints.update(state.t_s, state.q_rad, volts),
+                *self._bridges.update(state.wrist_bridges_v), *self._base.update(state.base_wrench),
+                *self._frozen_resolver(state, volts))
+        if seen and not self.faults:
+            self.stop("; ".join(seen))
+            self.faults = tuple(seen)
+        return state
 
     def _sample(self, state: RobotState) -> ArmSample:
         reading = self.calibration.read(state.wrist_bridges_v[None, :])
@@ -98,4 +147,4 @@ class SensedArm:
         F = R.T @ contact[:3]
         M = R.T @ (contact[3:] - np.cross(p, contact[:3]))  # about the tool origin, tool axes
         return ArmSample(state.t_s, state.tick, self.layer.tool_pose(), np.concatenate([F, M]), self._std,
-                         tuple(state.faults), self.layer.refusal)
+                         self.faults or tuple(state.faults), self.layer.refusal)

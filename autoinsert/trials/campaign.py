@@ -34,8 +34,9 @@ from .executors import CampaignError, TrialExecutor, make_executor
 from .progress import Progress
 from .seeds import check_campaign_seed, misalign_rng, trial_seed
 from .spec import SIMS, Misalignment, TrialResult, TrialSpec, canonical_json, parse_misalign
+from .fault_table import fault_table
 from .stats import summarize
-from .store import TrialStore, check_store
+from .store import StoreError, TrialStore, check_store
 from .worker import canonical_trial_path, resolve, run_one
 
 __all__ = [
@@ -87,6 +88,7 @@ class CampaignConfig:
     config_json: str = "{}"
     sweep: tuple[tuple[str, tuple[Any, ...]], ...] = ()
     trial_fn: str = DEFAULT_TRIAL_FN
+    faults: tuple[str, ...] = ()  # fault kinds to inject, one per trial (autoinsert.faults); () for none
 
     def __post_init__(self) -> None:
         if self.sim not in SIMS:
@@ -112,6 +114,10 @@ class CampaignConfig:
             if not vals:
                 raise ValueError(f"--sweep {k}: no values")
         object.__setattr__(self, "trial_fn", canonical_trial_path(self.trial_fn))
+        if self.faults:
+            from autoinsert.faults import parse_faults
+
+            object.__setattr__(self, "faults", parse_faults(",".join(self.faults), self.sim))
         for p in self.points():  # every point makes a valid spec (tree name, clearance range)
             TrialSpec(self.tree, self.sim, p.clearance_m, (0.0,) * 6, 0, p.config_json)
 
@@ -138,6 +144,8 @@ class CampaignConfig:
             "misalignment": self.misalignment.as_dict(),
             "seed": self.seed,
         }
+        if self.faults:  # (absent without: the campaigns stored before faults keep their identity)
+            out["faults"] = list(self.faults)
         if self.tree.endswith(".xml"):  # a tree file: its content is part of what the campaign is
             try:
                 out["tree_sha256"] = hashlib.sha256(Path(self.tree).read_bytes()).hexdigest()
@@ -155,9 +163,15 @@ class CampaignConfig:
     def spec(self, point: int | Point, index: int) -> TrialSpec:
         """Trial ``index`` at sweep point ``point``: a pure function of the configuration, ``point`` and ``index``."""
         p = self.points()[point] if isinstance(point, int) else point
+        seed = trial_seed(self.seed, index)
+        fault = ""
+        if self.faults:
+            from autoinsert.faults import draw_fault
+
+            fault = draw_fault(self.faults, self.sim, seed).to_json()
         return TrialSpec(tree=self.tree, sim=self.sim, clearance_m=p.clearance_m,
                          misalign=self.misalignment.draw(misalign_rng(self.seed, index)),
-                         seed=trial_seed(self.seed, index), config_json=p.config_json)
+                         seed=seed, config_json=p.config_json, fault_json=fault)
 
 
 @dataclass
@@ -248,6 +262,8 @@ def campaign_summary(store: TrialStore, campaign_id: int, n: int | None = None,
         pts.append(entry)
     out["points"] = pts
     out["errors"] = sum(1 for r in rows if r.error is not None)
+    if any(r.fault_json for r in rows):
+        out["faults"] = fault_table(r.fault_json for r in rows)
     return out
 
 
@@ -358,9 +374,13 @@ def run_campaign(cfg: CampaignConfig, store_path: str | Path, *, executor: str =
                 k, i, spec = in_flight.pop(f)
                 result, error = ex.result(f)
                 try:
-                    added = store.add_trial(camp.id, k, i, spec, result, error)  # type: ignore[union-attr]
+                    added = store.add_trial(camp.id, k, i, spec, result, error,  # type: ignore[union-attr]
+                                            fault_json=result.fault_json)
                 except sqlite3.Error as exc:
                     raise CampaignError(f"cannot write trial {i} to the store {store_path}: {exc}") from exc
+                except StoreError:  # the disk is full: end the bar's line, so the sentence stands on its own
+                    bar.finish()
+                    raise
                 if added:
                     run.ran += 1
                     if error is not None:

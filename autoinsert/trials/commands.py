@@ -43,6 +43,9 @@ def add_trials(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--sweep", action="append", default=[], metavar="KEY=V1,V2",
                    help="sweep a tree parameter over values (repeatable; points are the product with clearances)")
     p.add_argument("--seed", type=count, default=0, help="campaign seed; spawns every trial's seed (default 0)")
+    p.add_argument("--faults", default=None, metavar="all|KIND[,KIND...]",
+                   help="inject one fault per trial at a random tick, of a kind drawn from these ('all': every "
+                        "kind the simulator takes; `autoinsert faults` lists them)")
     p.add_argument("--workers", type=count, default=None,
                    help="parallel trials for the local pool, or LocalCluster size for dask without --scheduler "
                         "(default: the core count)")
@@ -125,6 +128,7 @@ def _config_from_args(args: argparse.Namespace):  # -> CampaignConfig
         config_json=_tree_config(args.config),
         sweep=tuple(parse_sweep(s) for s in args.sweep),
         trial_fn=args.trial,
+        faults=() if args.faults is None else (args.faults,),
     )
 
 
@@ -147,6 +151,12 @@ def _print_summary(tree: str, sim: str, s: dict[str, Any]) -> None:
                   f"({_pct(pt['success_rate'])}, {_pct(lo)} to {_pct(hi)})")
     if s.get("errors"):
         print(f"  {s['errors']} trial(s) raised (failure mode 'fault'; --retry-errors runs them again)")
+    if s.get("faults"):
+        print("  faults (kind: detected of injected, latency p50/p99 ticks, peak true force after, unsafe):")
+        for kind, f in s["faults"].items():
+            lat = "-" if f["latency_ticks_p50"] is None else f"{f['latency_ticks_p50']:g}/{f['latency_ticks_p99']:g}"
+            print(f"    {kind}: {f['detected']}/{f['injected']}, {lat}, {f['peak_force_after_n']:.0f} N, "
+                  f"{f['unsafe']} unsafe")
 
 
 def cmd_trials(args: argparse.Namespace) -> int:
@@ -191,6 +201,8 @@ def cmd_trials(args: argparse.Namespace) -> int:
                    errors=s["errors"], campaign_id=run.campaign_id, config_hash=run.config_hash,
                    store=str(args.store), total=run.total, complete=run.complete, interrupted=run.interrupted,
                    ran=run.ran, skipped=run.skipped, points=s["points"])
+        if "faults" in s:
+            out["faults"] = s["faults"]
         print(json.dumps(out))
     else:
         _print_summary(cfg.tree, cfg.sim, s)

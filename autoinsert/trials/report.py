@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
+from .fault_table import fault_table
 from .spec import AXES, FAILURE_MODES
 from .stats import binned_success, summarize, wilson_interval
 from .store import CampaignRow, StoreError, TrialRow, TrialStore
@@ -185,6 +186,24 @@ def _fmt_rate(s: dict[str, Any]) -> str:
     return f"{100 * s['success_rate']:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]"
 
 
+def _fault_html(c: _Campaign) -> str:
+    """The campaign's fault table: per kind, detected fraction, latency, peak true force after, unsafe."""
+    e = html.escape
+    out = [f"<h3>{e(c.label)}: injected faults</h3><table><tr><th>fault</th><th>trials</th><th>injected</th>"
+           "<th>detected</th><th>latency p50 / p99 / max [ticks]</th><th>peak true force after [N]</th>"
+           "<th>unsafe</th><th>endings</th><th>detected by</th></tr>"]
+    for kind, f in fault_table(t.fault_json for t in c.trials).items():
+        frac = "n/a" if f["detected_fraction"] is None else f"{f['detected']} ({100 * f['detected_fraction']:.0f} %)"
+        lat = "-" if f["latency_ticks_p50"] is None else \
+            f"{f['latency_ticks_p50']:g} / {f['latency_ticks_p99']:g} / {f['latency_ticks_max']}"
+        out.append("<tr>" + "".join(f"<td>{e(str(v))}</td>" for v in (
+            kind, f["trials"], f["injected"], frac, lat, f"{f['peak_force_after_n']:.0f}", f["unsafe"],
+            ", ".join(f"{k} {n}" for k, n in f["endings"].items()),
+            ", ".join(f"{k} {n}" for k, n in f["detected_by"].items()))) + "</tr>")
+    out.append("</table>")
+    return "".join(out)
+
+
 def _html(camps: list[_Campaign], summaries: dict[int, dict[str, Any]], store: Path) -> str:
     e = html.escape
     rows = []
@@ -220,6 +239,7 @@ def _html(camps: list[_Campaign], summaries: dict[int, dict[str, Any]], store: P
                 k, f"{first.clearance_m * 1e3:g}", first.config_json, f"{s['successes']} / {s['n']}",
                 _fmt_rate(s))) + "</tr>")
         points.append("</table>")
+    points.extend(_fault_html(c) for c in camps if any(t.fault_json for t in c.trials))
     figs = "\n".join(f'<figure><img src="{e(name)}" alt="{e(cap)}"><figcaption>{e(cap)}</figcaption></figure>'
                      for name, cap in PLOTS)
     head = ("<tr><th>campaign</th><th>tree</th><th>sim</th><th>inserted</th><th>success (Wilson 95 %)</th>"
@@ -284,6 +304,9 @@ def write_report(store_path: str | Path, output: str | Path, *, campaigns: Seque
     _plot_hist(camps, out / PLOTS[4][0], value=lambda t: t.result.peak_force_n, xlabel="peak contact force [N]",
                title="Peak force", only_success=False, limits=True)
     summaries = {c.row.id: summarize(t.result for t in c.trials) for c in camps}
+    for c in camps:
+        if any(t.fault_json for t in c.trials):
+            summaries[c.row.id]["faults"] = fault_table(t.fault_json for t in c.trials)
     index = out / "index.html"
     index.write_text(_html(camps, summaries, store_p), encoding="utf-8")
     return {

@@ -77,6 +77,7 @@ class TrialSpec:
     misalign: tuple[float, float, float, float, float, float]  # dx dy dz [m], droll dpitch dyaw [rad]
     seed: int  # the trial's own seed (spawned from the campaign seed)
     config_json: str = "{}"  # tree parameters (validated by the tree registry), canonical JSON
+    fault_json: str = ""  # the fault to inject (autoinsert.faults.FaultSpec as JSON), "" for none
 
     def __post_init__(self) -> None:
         if not isinstance(self.tree, str) or not (_TREE_NAME.match(self.tree) or self.tree.endswith(".xml")):
@@ -101,6 +102,14 @@ class TrialSpec:
         if not isinstance(cfg, dict) or canonical_json(cfg) != self.config_json:
             raise ValueError(f"TrialSpec.config_json: expected a canonical JSON object (sorted keys, no spaces), "
                              f"got {self.config_json!r}")
+        if self.fault_json:
+            from ..faults import FaultSpec
+
+            try:
+                FaultSpec.from_json(self.fault_json)
+            except (TypeError, ValueError, KeyError, AttributeError) as exc:
+                raise ValueError(f"TrialSpec.fault_json: expected a fault (autoinsert.faults.FaultSpec), got "
+                                 f"{self.fault_json[:80]!r}: {exc}") from None
 
     @property
     def config(self) -> dict[str, Any]:
@@ -120,6 +129,7 @@ class TrialResult:
     force_limit_n: float
     ticks: int
     path_length_m: float
+    fault_json: str | None = None  # an injected fault's record (autoinsert.faults.judge_fault), JSON
 
     def __post_init__(self) -> None:
         if not isinstance(self.success, (bool, np.bool_)):

@@ -54,7 +54,7 @@ def seeds() -> dict[str, bytes]:
 
 #: what another version of the program, or another program, may have left in the file
 OTHER_VERSION_SQL = (
-    "PRAGMA user_version = 2", "PRAGMA user_version = 0", "PRAGMA user_version = -1", "PRAGMA application_id = 0",
+    "PRAGMA user_version = 3", "PRAGMA user_version = 1", "PRAGMA user_version = 0", "PRAGMA user_version = -1", "PRAGMA application_id = 0",
     "PRAGMA application_id = 1094800466", "DROP TABLE trial", "DROP TABLE campaign", "DROP TABLE meta",
     "ALTER TABLE trial DROP COLUMN ticks", "ALTER TABLE trial DROP COLUMN error",
     "ALTER TABLE campaign DROP COLUMN project_version", "ALTER TABLE campaign ADD COLUMN extra TEXT",
@@ -299,3 +299,43 @@ def test_defect_store_extra_campaign_column():
     the store now reads the columns it knows by name."""
     with input_file(_store_after("ALTER TABLE campaign ADD COLUMN extra TEXT"), "t.db") as p, unchanged(p):
         _read_all(p)
+
+
+def _schema_not_utf8() -> bytes:
+    """The closed store with a byte that is not UTF-8 in the trial table's CREATE statement: SQLite's
+    "malformed database schema ... near ..." then quotes it."""
+    db = seeds()["db"]
+    old = b"UNIQUE (campaign_id, point"
+    assert db.count(old) == 1
+    return db.replace(old, b"UNIQUE \xffcampaign_id, point")
+
+
+@pytest.mark.parametrize("wal", [None, b"wal-header"], ids=["closed", "with-wal"])
+def test_defect_store_schema_not_utf8(wal):
+    """A damaged schema whose SQLite message quoted bytes that are not UTF-8 raised UnicodeDecodeError from
+    the layout check (and from check_store when a write-ahead log is beside the file)."""
+    with input_file(_schema_not_utf8(), "t.db") as p:
+        if wal is not None:
+            Path(str(p) + "-wal").write_bytes(seeds()["wal"][:32])  # a log with a header and no frames
+        with unchanged(p, SHM):
+            with pytest.raises(StoreError, match="malformed database schema") as exc:
+                _read_all(p)
+            assert_sentence(exc.value, names=str(p))
+            assert_cli_error(["report", str(p), "-o", str(p.parent / "report")])
+
+
+def test_defect_store_damaged_schema_leaves_file_open():
+    """A schema with a column name that is not UTF-8 was refused, but the layout check's statement stayed open
+    in the error's frames: while the caller held the StoreError, the store's -wal file stayed beside it."""
+    db = seeds()["db"]
+    i = db.index(b"path_length_m REAL")
+    with input_file(db[:i] + b"path_length\xff\xff" + db[i + 13:], "t.db") as p:
+        before = snapshot(p.parent, SHM)
+        held = None
+        try:
+            _read_all(p)
+        except StoreError as exc:
+            held = exc  # keeps the reader's frames (and whatever they hold) alive, as a caller's handler does
+        assert held is not None
+        assert_sentence(held, names=str(p))
+        assert snapshot(p.parent, SHM) == before

@@ -61,6 +61,9 @@ class ScriptedArm:
         self.goal = self.pose.copy()
         self.holds += 1
 
+    def stop(self, reason: str) -> None:
+        self.hold()
+
     def at_goal(self) -> bool:
         return bool(np.allclose(self.pose, self.goal, atol=1e-12))
 
@@ -97,6 +100,9 @@ class StiffArm(ScriptedArm):
         super().__init__(start)
         self.true_pose = self.push(self.goal @ self.E)
         self.pose = self.true_pose @ np.linalg.inv(self.E)
+
+    def stop(self, reason: str) -> None:
+        self.hold()
 
     def at_goal(self) -> bool:
         return bool(np.allclose(self.set_point(), self.goal, atol=1e-12))

@@ -33,6 +33,9 @@ class StaticArm:
     def hold(self) -> None:
         self.goal = self.pose.copy()
 
+    def stop(self, reason: str) -> None:
+        self.hold()
+
     def at_goal(self) -> bool:
         return bool(np.allclose(self.pose, self.goal))
 

@@ -46,7 +46,7 @@ def test_the_store_is_wal_with_schema_version_and_unique_trials(tmp_path):
     with pytest.raises(sqlite3.IntegrityError):
         con.execute("INSERT INTO trial SELECT NULL, campaign_id, point, trial_index, seed, clearance_m, config_json, "
                     "dx, dy, dz, droll, dpitch, dyaw, success, failure_mode, sim_time_s, wall_time_s, peak_force_n, "
-                    "force_limit_n, ticks, path_length_m, error, finished FROM trial LIMIT 1")
+                    "force_limit_n, ticks, path_length_m, error, finished, fault_json FROM trial LIMIT 1")
     con.close()
     [camp] = TrialStore.open(tmp_path / "t.db", readonly=True).campaigns()
     assert camp.tree == "exploratory" and camp.n == 5 and camp.project_version and camp.created
@@ -182,7 +182,7 @@ def _foreign_db(path: Path) -> None:
 @pytest.mark.parametrize(
     "make, message",
     [
-        (_future_store, "was written by a newer autoinsert (store schema version 2; this autoinsert reads version 1)"),
+        (_future_store, "was written by a newer autoinsert (store schema version 3; this autoinsert reads versions 1 to 2)"),
         (_foreign_db, "is an SQLite database but not an autoinsert trial store"),
         (lambda p: p.write_text("trial,outcome\n1,ok\n"), "is not an autoinsert trial store (not an SQLite database)"),
     ],

@@ -88,10 +88,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
 
 from ..interface import Lifecycle, LifecycleMachine, RobotState, ValveCommand
 from ..model import NominalModel, default_model
+from ..monitors import FrozenEncoderMonitor
 from .adc import BASE_CHANNELS, BRIDGE_CHANNELS, AdcLayout, AdcTimeout, BaseSensorCalibration, DtAdc, counts_to_volts
 from .link import WRITE, AddressSpace, Op, Status, TransferCounter, VmeError, VmeLink, transact
 from .pmac import InconsistentCount, PmacDpram, PmacLayout, dac_word
@@ -161,147 +161,6 @@ class VmeConfig:
         m = self.frozen_margin_frac
         if len(m) != self.pmac.axes or not all(math.isfinite(x) and x >= 0 for x in m):
             raise ValueError(f"VmeConfig.frozen_margin_frac: expected {self.pmac.axes} fractions >= 0, got {m!r}")
-
-
-class FrozenEncoderMonitor:
-    """Rule (b) of ``encoder_frozen``: the valve drives a joint past its friction, yet its count does not move.
-
-    The servovalve makes the actuator close to a velocity source: at stall it
-    produces ``T`` = ``stall_frac_per_v`` x the rated torque per volt (up to
-    the rating), and the joint runs at ``(drive - friction) / B`` where
-    ``drive = clip(T V) - tau_load`` and ``B = T / (speed_frac_per_v x
-    slew rate)`` is the pressure-flow damping. A joint can stay put only
-    while ``|drive|`` is within its friction (stiction, ``friction_frac`` of
-    the rating): against a fixture the load grows with the push, so the drive
-    stays inside the friction however far the valve is opened.
-
-    ``tau_load`` is the torque the joint carries, measured, not modelled: the
-    nominal holding torque of the arm's own links (pinocchio, no payload) plus
-    the eq. 3-7 projection on the joint of the base wrench's residual against
-    the nominal arm's gravity wrench. Everything outboard the links do not
-    explain (the payload, a contact, a push against the fixture) appears in that
-    residual and is carried by the joint, so a joint pushing against the
-    fixture has a large ``tau_load`` and no drive, while a joint whose resolver
-    stopped reporting runs free: its load is the gravity it always had and the
-    drive is the whole valve torque.
-
-    Because a contact's reaction can only hold a joint, never drive it, the
-    valve is compared with the whole range between the nominal links' torque
-    and the measured one (the drive is the valve's distance from that range):
-    a large measured load is taken as what may be holding the joint, never as
-    what pushes it. The measured load is low-pass filtered (``filter_s``), and
-    the implied speed follows the actuator's time constant (the same filter).
-
-    Each tick the speed the drive implies beyond friction plus a margin
-    (``margin_frac`` of the rating per joint: base-sensor noise, model
-    errors, accelerations) is integrated into the motion the joint must have
-    made since its count last changed (leaking with ``window_s``, so that a
-    marginal excess held for a long stall does not add up); more than
-    ``motion_counts`` resolver counts of it without a count is the fault.
-    Joints in ``contact_gated`` are not judged while another joint is stalled
-    (no count for 5 ticks) with its valve 1.5 friction bands from its nominal
-    load and the measured load explaining it, and for 1 s after: the base
-    sensor does not resolve their torques in a jam. The friction bound makes the
-    expected motion a lower bound of the real one, so a joint that moves
-    legitimately changes its count first.
-    """
-
-    def __init__(self, model: NominalModel, step_rad: float, period_s: float, *, motion_counts: float = 4.0,
-                 stall_frac_per_v: float = 0.415, speed_frac_per_v: float = 0.104, friction_frac: float = 0.30,
-                 margin_frac: tuple[float, ...] = (0.10,) * 6, window_s: float = 0.3, filter_s: float = 0.02,
-                 contact_gated: tuple[bool, ...] = (False,) * 5 + (True,)) -> None:
-        from ..kinematics import Kinematics
-
-        self.kin = Kinematics(model, None)  # the arm's own links: the payload is part of the measured residual
-        tmax = np.array([j.max_torque_nm for j in model.joints], dtype=float)
-        wmax = np.array([j.max_speed_rad_s for j in model.joints], dtype=float)
-        self.stall_per_v = stall_frac_per_v * tmax  # Nm/V at stall
-        self.tmax = tmax
-        self.damping = self.stall_per_v / (speed_frac_per_v * wmax)  # B [Nm s/rad]
-        self.band = (friction_frac + np.asarray(margin_frac, dtype=float)) * tmax
-        self.limit_rad = float(motion_counts) * step_rad
-        self.period_s = float(period_s)
-        axes = len(tmax)
-        self.ref_counts = np.zeros(axes, dtype=np.int64)
-        self.expected_rad = np.zeros(axes)
-        self.drive_nm = np.zeros(axes)
-        self.load_nm = np.zeros(axes)
-        self._load_f: np.ndarray | None = None
-        self._speed = np.zeros(axes)
-        self.gated = np.asarray(contact_gated, dtype=bool)
-        self._contact_hold = max(1, int(round(1.0 / self.period_s)))
-        self._contact_ticks = 0
-        self._still = np.zeros(axes, dtype=int)
-        self._alpha = 1.0 - math.exp(-self.period_s / filter_s) if filter_s > 0 else 1.0
-        self._leak = math.exp(-self.period_s / window_s)
-        self.armed = False
-        self._zero = np.zeros(axes)
-
-    def reset(self, counts: np.ndarray) -> None:
-        self.ref_counts = np.array(counts, dtype=np.int64)
-        self.expected_rad[:] = 0.0
-        self._load_f = None
-        self._speed = np.zeros_like(self.expected_rad)
-        self._contact_ticks = 0
-        self._still = np.zeros(len(self.expected_rad), dtype=int)
-        self.armed = True
-
-    def load_torque(self, q_rad: np.ndarray, base_wrench: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The nominal links' holding torques [Nm], and the torques the joints carry (holding sign): those plus
-        eq. 3-7 of the base wrench the nominal links do not explain."""
-        from ..bsc import _joint_torques, _local_axes
-
-        m, d = self.kin.pin_model, self.kin.data
-        tau_g = pin.rnea(m, d, q_rad, self._zero, self._zero).copy()  # and the link forces d.f
-        pin.forwardKinematics(m, d, q_rad)  # rnea leaves d.oMi incomplete: the placements from here
-        f1 = d.oMi[1].act(d.f[1])
-        w_g = -np.concatenate([f1.linear, f1.angular])  # the nominal arm's gravity wrench on its base
-        n = len(self.tmax)
-        origins = np.empty((n, 3))
-        rotations = np.empty((n, 3, 3))
-        for i in range(n):
-            placement = d.oMi[i + 1]
-            origins[i] = placement.translation
-            rotations[i] = placement.rotation
-        axes = np.einsum("nij,nj->ni", rotations, _local_axes(self.kin))
-        return tau_g, tau_g + _joint_torques(np.asarray(base_wrench, dtype=float) - w_g, origins, axes)
-
-    def update(self, counts: np.ndarray, q_rad: np.ndarray, base_wrench: np.ndarray, volts_applied: np.ndarray) -> int | None:
-        """The first joint (0-based) that looks frozen, or None. ``volts_applied``: the command of the last period."""
-        if not self.armed:
-            self.reset(counts)
-            return None
-        tau_g, load = self.load_torque(q_rad, base_wrench)
-        if self._load_f is None:
-            self._load_f = load
-        load = self._load_f = self._load_f + self._alpha * (load - self._load_f)  # low-pass: sensor noise, impacts
-        valve = np.minimum(np.maximum(self.stall_per_v * np.asarray(volts_applied, dtype=float), -self.tmax), self.tmax)
-        # absolute: the valve's stall torque outside everything that may be holding the joint
-        lo, hi = np.minimum(tau_g, load), np.maximum(tau_g, load)
-        drive = np.where(valve > hi, valve - hi, np.where(valve < lo, valve - lo, 0.0))
-        self.load_nm, self.drive_nm = load, drive
-        speed = np.maximum(np.abs(drive) - self.band, 0.0) / self.damping
-        # joints whose torque the base sensor resolves poorly (the wrist roll: 68 Nm against the moments of the
-        # whole arm) are not judged while another joint pushes against something: its valve is outside its
-        # friction band about the nominal links' load, and the measured load explains it (contact, a jam)
-        moved = counts != self.ref_counts
-        self._still = np.where(moved, 0, self._still + 1)
-        pushing = (np.abs(valve - tau_g) > 1.5 * self.band) & (np.abs(drive) <= self.band) & (self._still >= 5) & ~self.gated
-        if np.any(pushing):
-            self._contact_ticks = self._contact_hold
-        elif self._contact_ticks > 0:
-            self._contact_ticks -= 1
-        if self._contact_ticks > 0:
-            speed = np.where(self.gated, 0.0, speed)
-        # the joint takes the actuator's time constant to reach that speed (spool, pressure build-up, inertia)
-        self._speed = self._speed + self._alpha * (speed - self._speed)
-        speed = self._speed
-        self.ref_counts[moved] = counts[moved]
-        self.expected_rad *= self._leak  # motion expected over about the last window_s, not since ever
-        self.expected_rad += speed * self.period_s
-        self.expected_rad[moved] = 0.0
-        j = int(np.argmax(self.expected_rad))
-        return j if self.expected_rad[j] > self.limit_rad else None
 
 
 class VmeRobot(LifecycleMachine):

@@ -18,10 +18,12 @@ The judge differs by link:
 
 from __future__ import annotations
 
+import json
 from contextlib import contextmanager
 from typing import Callable, Iterator
 
 from ...backends import World
+from ...faults import FaultSpec
 from ...fixture import ReceptacleGeometry, SeatCheck
 from ...perception.wrist import WristCalibration
 from ..gec import GECModel
@@ -50,12 +52,21 @@ def operator_judge(confirm: Confirm | None) -> Callable[[], SeatCheck]:
 
 @contextmanager
 def open_world(receptacle: ReceptacleGeometry, *, seed: int = 0, link: str, wrist: WristCalibration,
-               gec: GECModel | None, controller: str = "bsc+gec", confirm: Confirm | None = None) -> Iterator[World]:
-    """The arm on ``link`` with the given calibrations, and its judge; the robot is shut down on exit."""
+               gec: GECModel | None, controller: str = "bsc+gec", confirm: Confirm | None = None,
+               fault: FaultSpec | None = None) -> Iterator[World]:
+    """The arm on ``link`` with the given calibrations, and its judge; the robot is shut down on exit.
+
+    ``fault`` (the emulator only): the emulator injects it (:mod:`autoinsert.faults`); its truth stays there.
+    """
     kind = link_kind(link)
+    if fault is not None and kind != "emulator":
+        raise ValueError("a fault can be injected through the emulator only, not on the real arm")
     if kind == "emulator":
-        stage(link, {"op": "place", "clearance_m": receptacle.clearance_m, "misalign": list(receptacle.misalign),
-                     "seed": seed})
+        place = {"op": "place", "clearance_m": receptacle.clearance_m, "misalign": list(receptacle.misalign),
+                 "seed": seed}
+        if fault is not None:
+            place["fault"] = json.loads(fault.to_json())
+        stage(link, place)
         judge = observer_judge(link)
     else:
         judge = operator_judge(confirm)

@@ -1,0 +1,144 @@
+"""Faults mid-insertion: fault-injected campaigns on the kinematic and pybullet backends and trials through the
+VME emulator, with the fault table of each (autoinsert.faults, autoinsert.trials.fault_table).
+
+- kinematic and pybullet: ``autoinsert trials exploratory --sim SIM --faults all --n N`` into a fresh store,
+  its JSON summary's fault table printed; the kinematic campaign is also SIGKILLed once mid-run and resumed,
+  and the store checked: every trial once, each with its fault record;
+- emulator: ``--emulator N`` insertions through the link (the same SensedArm, tree and monitors as the
+  hardware run), the emulator injecting each trial's fault drawn from its seed (every kind, the link's
+  too), lock-step. Kinds whose effect is time (``link_loss``, ``late_reply``, ``overrun``) run with the
+  real-time loop pacing the controller (a link timeout of 40 ms, four periods): a late reply makes it miss
+  its deadline; the lock-step world waits for the link meanwhile (a real one would run on until the PMAC
+  watchdog, 100 ms). The others run as fast as the emulator steps. Detection is the world's view: the
+  first tick the emulated arm's supply is cut after the injection.
+
+    python benchmarks/faults.py [--kinematic 1000] [--pybullet 100] [--emulator 50] [--workers 2] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CLI = [sys.executable, "-m", "autoinsert"]
+
+
+def _campaign(sim: str, n: int, workers: int, store: Path, kill_after_s: float | None = None) -> dict:
+    """The fault-injected campaign's JSON summary (SIGKILLed once after ``kill_after_s`` and resumed, if set)."""
+    argv = CLI + ["trials", "exploratory", "--sim", sim, "--faults", "all", "--n", str(n), "--workers",
+                  str(workers), "--store", str(store), "--no-progress", "--json"]
+    killed = None
+    if kill_after_s is not None:
+        p = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        time.sleep(kill_after_s)
+        os.killpg(p.pid, signal.SIGKILL)
+        p.wait()
+        with sqlite3.connect(store) as con:
+            killed = con.execute("SELECT COUNT(*) FROM trial").fetchone()[0]
+    t0 = time.perf_counter()
+    out = subprocess.run(argv, capture_output=True, text=True, check=True)
+    s = json.loads(out.stdout)
+    s["wall_after_kill_s" if killed is not None else "wall_s_total"] = time.perf_counter() - t0
+    if killed is not None:
+        with sqlite3.connect(store) as con:
+            rows = con.execute("SELECT point, trial_index, fault_json FROM trial").fetchall()
+        keys = [(p, i) for p, i, _ in rows]
+        s["sigkill"] = {"stored_at_kill": killed, "rows": len(rows), "unique": len(set(keys)),
+                        "without_fault_record": sum(1 for *_, f in rows if not f)}
+    return s
+
+
+def _emulator_trial(index: int, seed: int) -> dict:
+    """One insertion through the emulator with the trial's fault; its record (autoinsert.faults.judge_fault)."""
+    from autoinsert import backends
+    from autoinsert.faults import draw_fault, judge_fault, kinds_for
+    from autoinsert.fixture import ReceptacleGeometry
+    from autoinsert.runner import run_insertion
+    from autoinsert.trials.campaign import DEFAULT_MISALIGN
+    from autoinsert.trials.seeds import misalign_rng, trial_seed
+    from autoinsert.trials.spec import Misalignment, parse_misalign
+    from sims.testbed_arm import default_gec, default_wrist_calibration
+    from sims.vme_emulator import EmulatorConfig, running_emulator
+
+    s = trial_seed(seed, index)
+    fault = draw_fault(kinds_for("vme"), "vme", s)
+    mis = Misalignment(parse_misalign(DEFAULT_MISALIGN)).draw(misalign_rng(seed, index))
+    rec = ReceptacleGeometry(clearance_m=0.001, misalign=mis)
+    timed = fault.kind in ("link_loss", "late_reply", "overrun")
+    params = backends.tree_params("pybullet")
+    with running_emulator(EmulatorConfig()) as server:  # lock-step: this machine's load makes real time miss
+        link = server.url + ("?timeout_ms=40&fifo=0" if timed else "?rt=0")
+        with backends.open_world("vme", rec, seed=s, link=link, wrist=default_wrist_calibration(),
+                                 gec=default_gec(), fault=fault) as world:
+            out = run_insertion("exploratory", world.arm, rec, world.judge, params)
+        if os.environ.get("FAULTS_DEBUG"):
+            print(out.failure_mode, out.ticks, out.faults, out.detail[:200], file=sys.stderr)
+        probe = server.emulator.testbed.probe
+        off = probe.stopped_tick
+        rec_ = judge_fault(fault, probe, detected_tick=off, detected_by=out.faults[0] if out.faults else
+                           ("the PMAC watchdog" if off is not None else ""), success=out.success,
+                           failure_mode=out.failure_mode, backed_off=out.backed_off,
+                           force_limit_n=params.force_limit_n, window=params.average_window, period_s=0.01)
+    return rec_
+
+
+def _print_table(title: str, table: dict) -> None:
+    print(title)
+    for kind, f in table.items():
+        lat = "-" if f["latency_ticks_p50"] is None else \
+            f"{f['latency_ticks_p50']:g}/{f['latency_ticks_p99']:g}/{f['latency_ticks_max']}"
+        frac = "n/a" if f["detected_fraction"] is None else f"{100 * f['detected_fraction']:.0f} %"
+        print(f"  {kind:17s} trials {f['trials']:4d} injected {f['injected']:4d} detected {f['detected']:4d} ({frac}) "
+              f"latency p50/p99/max {lat} ticks, peak true force after {f['peak_force_after_n']:.0f} N, "
+              f"unsafe {f['unsafe']}; endings {f['endings']}; by {f['detected_by']}", flush=True)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--kinematic", type=int, default=1000)
+    ap.add_argument("--pybullet", type=int, default=100)
+    ap.add_argument("--emulator", type=int, default=50)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--kill-after-s", type=float, default=60.0, help="SIGKILL the kinematic campaign after this")
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args()
+    from autoinsert.trials.fault_table import fault_table
+
+    d = Path(tempfile.mkdtemp(prefix="autoinsert-faults-"))
+    report: dict = {}
+    for sim, n in (("kinematic", a.kinematic), ("pybullet", a.pybullet)):
+        if n:
+            t0 = time.perf_counter()
+            s = _campaign(sim, n, a.workers, d / f"{sim}.db", a.kill_after_s if sim == "kinematic" else None)
+            s["wall_s"] = time.perf_counter() - t0
+            report[sim] = s
+            _print_table(f"{sim}: {s['n']} trials, {s['successes']} seated, failures {s['failure_modes']}, "
+                         f"{s['wall_s']:.0f} s wall" + (f"; SIGKILL: {s['sigkill']}" if "sigkill" in s else ""),
+                         s["faults"])
+    if a.emulator:
+        t0 = time.perf_counter()
+        records = []
+        for i in range(a.emulator):
+            r = _emulator_trial(i, a.seed)
+            records.append(r)
+            print(f"  emulator trial {i}: {r['kind']} {r['params']} injected {r['injected_tick']} detected "
+                  f"{r['detected_tick']} by {r['detected_by']!r}: {r['ending']}, unsafe {r['unsafe']}", flush=True)
+        report["emulator"] = {"faults": fault_table(records), "wall_s": time.perf_counter() - t0}
+        _print_table(f"emulator: {a.emulator} trials, {report['emulator']['wall_s']:.0f} s wall",
+                     report["emulator"]["faults"])
+    if a.json:
+        print(json.dumps(report))
+
+
+if __name__ == "__main__":
+    main()

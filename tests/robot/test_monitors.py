@@ -1,0 +1,132 @@
+"""The fault monitors on scripted signals: each fault shows within its ticks, fault-free signals never trip."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from autoinsert.robot.model import default_model
+from autoinsert.robot.monitors import (ADC_FULL_SCALE_V, LIVE_TICKS, VALVE_FULL_OPEN_V, ChannelMonitor, JointMonitor,
+                                       MonitorLimits)
+
+RNG = np.random.default_rng(11)
+MODEL = default_model()
+COUNT = 2 * math.pi / MODEL.resolver_counts_per_rev
+
+
+def _noisy(n, k=8):
+    return [RNG.normal(0.0, 0.01, k) for _ in range(n)]
+
+
+def _first(monitor, readings):
+    """Index and names of the first reading with faults (None, () when none)."""
+    for i, r in enumerate(readings):
+        f = monitor.update(r)
+        if f:
+            return i, f
+    return None, ()
+
+
+def test_noisy_readings_never_trip():
+    assert _first(ChannelMonitor("wrist", ADC_FULL_SCALE_V), _noisy(2000)) == (None, ())
+
+
+def test_a_repeated_whole_reading_is_frozen_within_two_ticks():
+    r = _noisy(30)
+    readings = r + [r[-1]] * 5
+    i, f = _first(ChannelMonitor("wrist", ADC_FULL_SCALE_V), readings)
+    assert (i, f) == (31, ("wrist_frozen",))  # the 2nd repeat
+
+
+def test_one_channel_held_is_stuck_within_three_ticks():
+    r = _noisy(40)
+    for k in range(30, 40):
+        r[k] = r[k].copy()
+        r[k][4] = r[29][4]
+    i, f = _first(ChannelMonitor("wrist", ADC_FULL_SCALE_V), r)
+    assert f == ("wrist_stuck ch5",) and 32 <= i <= 33  # 3 repeats, 4 while the channel's history is short
+
+
+def test_a_quantized_channel_that_repeats_often_needs_a_longer_run():
+    rng = np.random.default_rng(5)
+    lsb = 0.01
+    quiet = [np.round(np.concatenate([rng.normal(0, 0.01, 5), rng.normal(0, 0.4 * lsb, 1)]) / lsb) * lsb
+             for _ in range(5000)]  # channel 6: noise under one count, repeats about half the time
+    assert _first(ChannelMonitor("base", None), quiet) == (None, ())
+
+
+def test_a_source_that_never_changed_every_tick_is_not_watched_for_repeats():
+    steps = [np.zeros(6)] * 30 + [np.full(6, 900.0)] * 30  # a scripted double: constant, one step
+    assert _first(ChannelMonitor("wrist", None), steps) == (None, ())
+    assert LIVE_TICKS > 1
+
+
+def test_full_scale_held_is_saturated_on_its_second_tick_and_one_spike_is_not():
+    r = _noisy(20)
+    r[8] = r[8].copy()
+    r[8][2] = 1.3 * ADC_FULL_SCALE_V  # an impact's spike: one reading
+    for k in (12, 13, 14):
+        r[k] = r[k].copy()
+        r[k][2] = ADC_FULL_SCALE_V
+    assert _first(ChannelMonitor("wrist", ADC_FULL_SCALE_V), r) == (13, ("wrist_saturated ch3",))
+
+
+def _joint_run(n, q_step=None, u=None):
+    """A joint monitor fed ``n`` ticks at rest (or stepping by ``q_step`` rad/tick, commanded ``u`` V)."""
+    jm = JointMonitor(MODEL, 0.01)
+    q = np.zeros(6)
+    out = []
+    for k in range(n):
+        if q_step is not None:
+            q = q + q_step(k)
+        out.append(jm.update(0.01 * k, np.round(q / COUNT) * COUNT, None if u is None else u(k)))
+    return out
+
+
+def test_a_count_jump_no_joint_can_make_is_seen_in_its_tick():
+    steps = _joint_run(20, lambda k: np.array([0, 0, 44 * COUNT, 0, 0, 0]) if k == 10 else np.zeros(6),
+                       lambda k: np.zeros(6))
+    assert next(k for k, f in enumerate(steps) if f) == 10 and steps[10][0].startswith("resolver_jump j3 +44")
+
+
+def test_the_top_speed_commanded_is_no_jump():
+    w = np.array([j.max_speed_rad_s for j in MODEL.joints])
+    steps = _joint_run(50, lambda k: w * 0.01, lambda k: np.full(6, VALVE_FULL_OPEN_V))
+    assert not any(steps)
+
+
+def test_a_joint_moving_against_its_valve_is_uncommanded_within_three_ticks():
+    w = MODEL.joints[1].max_speed_rad_s
+    moving = lambda k: np.array([0, 0.3 * w * 0.01, 0, 0, 0, 0]) if k >= 10 else np.zeros(6)  # noqa: E731
+    steps = _joint_run(30, moving, lambda k: np.array([0, -2.0, 0, 0, 0, 0]))
+    first = next(k for k, f in enumerate(steps) if f)
+    assert 10 <= first <= 13 and steps[first][0].startswith("joint_uncommanded j2 +")
+
+
+def test_a_joint_as_fast_as_its_valve_opens_is_fine():
+    w = MODEL.joints[1].max_speed_rad_s
+    steps = _joint_run(60, lambda k: np.array([0, 0.3 * w * 0.01, 0, 0, 0, 0]),
+                       lambda k: np.array([0, 0.3 * VALVE_FULL_OPEN_V, 0, 0, 0, 0]))
+    assert not any(steps)
+
+
+def test_a_joint_that_does_not_move_under_a_full_command_is_not_following():
+    lim = MonitorLimits()
+    steps = _joint_run(60, lambda k: np.zeros(6), lambda k: np.array([0, 0, 10.0, 0, 0, 0]))
+    first = next(k for k, f in enumerate(steps) if f)
+    assert first == lim.lag_ticks and steps[first] == ("joint_not_following j3",)
+
+
+def test_a_long_period_is_an_overrun():
+    jm = JointMonitor(MODEL, 0.01)
+    assert jm.update(0.00, np.zeros(6), None) == ()
+    assert jm.update(0.01, np.zeros(6), None) == ()
+    assert jm.update(0.05, np.zeros(6), None) == ("overrun 40 ms",)
+
+
+@pytest.mark.parametrize("field, value", [("frozen_ticks", 0), ("lag_volts", -1.0), ("motion_margin_speed", math.inf)])
+def test_limits_name_the_bad_field(field, value):
+    with pytest.raises(ValueError, match=f"MonitorLimits.{field}"):
+        MonitorLimits(**{field: value})
