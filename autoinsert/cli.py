@@ -150,11 +150,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .review.commands import run_trace
 
     extra: dict[str, Any] = {}
+    fault = _fault(args)
     with run_trace(args, rec) as trace:
         if args.robot == "vme":
-            out, extra = _run_vme(args, rec, params, trace.observers)
+            out, extra = _run_vme(args, rec, params, trace.observers, fault)
         else:
-            out = simulate(args.tree, args.sim, rec, params, seed=args.seed, observers=trace.observers)
+            out = simulate(args.tree, args.sim, rec, params, seed=args.seed, observers=trace.observers, fault=fault)
         trace.outcome = out
     result = out.as_json() | extra
     if args.json:
@@ -170,6 +171,23 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if "verified_by" in extra:
             print(f"  seat verified by: {', '.join(extra['verified_by'])}")
     return 0
+
+
+def _fault(args: argparse.Namespace) -> Any:
+    """``--fault KIND``: the fault of that kind drawn from ``--seed`` for the backend (None without it)."""
+    if args.fault is None:
+        return None
+    from .faults import draw_fault, parse_faults
+    from .robot.vme.connect import link_kind
+
+    backend = args.sim if args.robot == "sim" else "vme"
+    if args.robot == "vme" and args.link and link_kind(args.link) == "hardware":
+        raise UserError("--fault injects a fault into a simulator or the emulator, never into the real arm")
+    try:
+        kinds = parse_faults(args.fault, backend)
+    except ValueError as exc:
+        raise UserError(str(exc).replace("--faults", "--fault")) from None
+    return draw_fault(kinds, backend, args.seed)
 
 
 def _load_calibrations(args: argparse.Namespace, kind: str) -> tuple[WristCalibration, GECModel]:
@@ -201,7 +219,7 @@ def _ask(question: str) -> bool:
 
 
 def _run_vme(args: argparse.Namespace, rec: ReceptacleGeometry, params: InsertionParams,
-             observers: tuple[Any, ...]) -> tuple[InsertionOutcome, dict[str, Any]]:
+             observers: tuple[Any, ...], fault: Any = None) -> tuple[InsertionOutcome, dict[str, Any]]:
     """One insertion through the VME register path (emulator or hardware): the same layer and tree, the arm's own
     calibrations."""
     from .robot.vme.connect import link_kind
@@ -216,12 +234,15 @@ def _run_vme(args: argparse.Namespace, rec: ReceptacleGeometry, params: Insertio
         raise UserError("--seed seeds a simulator's noise; the real arm's sensors have their own")
     wrist, gec = _load_calibrations(args, kind)
     confirm = None if args.no_confirm or kind == "emulator" else _ask
+    options = {} if fault is None else {"fault": fault}
     with backends.open_world("vme", rec, seed=args.seed, link=args.link, wrist=wrist, gec=gec,
-                             confirm=confirm) as world:
+                             confirm=confirm, **options) as world:
         out = run_insertion(args.tree, world.arm, rec, world.judge, params, observers=observers)
         rep = world.arm.robot.report()  # type: ignore[attr-defined]  # the VME robot's link figures
     extra: dict[str, Any] = {k: rep[k] for k in ("transfers_per_tick_max", "deadline_misses", "compute_ms_p99")}
     extra["link"] = kind
+    if fault is not None:
+        extra["injected_fault"] = json.loads(fault.to_json())  # its truth stays in the emulator
     extra["sched"] = rep.get("sched", "lock-step emulator")
     extra["fault"] = "; ".join(rep["faults"]) + (f": {rep['fault_detail']}" if rep.get("fault_detail") else "") \
         if rep["faults"] else None
@@ -325,6 +346,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="emulator links only: accept calibrations identified on the simulator")
     run.add_argument("--no-confirm", action="store_true",
                      help="hardware: rely on the tree's verification, do not ask the operator to confirm the seat")
+    run.add_argument("--fault", default=None, metavar="KIND",
+                     help="inject one fault of KIND at a tick drawn from --seed (a simulator, or the emulator; "
+                          "`autoinsert faults` lists them)")
     run.add_argument("--json", action="store_true")
     run.set_defaults(func=_cmd_run)
 

@@ -156,12 +156,17 @@ def _params(kind: str, rng: np.random.Generator, backend: str) -> dict[str, floa
     return {}
 
 
-def draw_fault(kinds: tuple[str, ...], backend: str, seed: int) -> FaultSpec:
-    """One fault for a trial: a kind from ``kinds``, a tick and parameters, all from ``seed`` (reproducible)."""
+def draw_fault(kinds: tuple[str, ...], backend: str, seed: int, index: int | None = None) -> FaultSpec:
+    """One fault for a trial: a kind from ``kinds``, a tick and parameters, all from ``seed`` (reproducible).
+
+    ``index`` (a campaign's trial index): the kinds in turn, so that every kind gets its share of a campaign;
+    without it the kind is drawn too.
+    """
     if not kinds:
         raise FaultError("draw_fault: no fault kinds to draw from")
     rng = np.random.default_rng([seed, 0xFA017])
-    kind = str(rng.choice(list(kinds)))
+    drawn = str(rng.choice(list(kinds)))
+    kind = drawn if index is None else kinds[index % len(kinds)]
     base = "pybullet" if backend.startswith("pybullet") else backend
     lo, hi = TICK_RANGE[base]
     tick = int(rng.integers(lo, hi + 1))

@@ -9,8 +9,8 @@ VME emulator, with the fault table of each (autoinsert.faults, autoinsert.trials
   too), lock-step. Kinds whose effect is time (``link_loss``, ``late_reply``, ``overrun``) run with the
   real-time loop pacing the controller (a link timeout of 40 ms, four periods): a late reply makes it miss
   its deadline; the lock-step world waits for the link meanwhile (a real one would run on until the PMAC
-  watchdog, 100 ms). The others run as fast as the emulator steps. Detection is the world's view: the
-  first tick the emulated arm's supply is cut after the injection.
+  watchdog, 100 ms). The others run as fast as the emulator steps. A trial is detected when the controller
+  reports a fault, at the world's tick its supply was first cut after the injection.
 
     python benchmarks/faults.py [--kinematic 1000] [--pybullet 100] [--emulator 50] [--workers 2] [--json]
 """
@@ -29,21 +29,33 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-CLI = [sys.executable, "-m", "autoinsert"]
+CLI = [sys.executable, "-m", "autoinsert.cli"]
 
 
-def _campaign(sim: str, n: int, workers: int, store: Path, kill_after_s: float | None = None) -> dict:
-    """The fault-injected campaign's JSON summary (SIGKILLed once after ``kill_after_s`` and resumed, if set)."""
+def _stored(store: Path) -> int:
+    """Trials in the store so far (0 before it has its tables)."""
+    try:
+        with sqlite3.connect(f"file:{store}?mode=ro", uri=True) as con:
+            return int(con.execute("SELECT COUNT(*) FROM trial").fetchone()[0])
+    except sqlite3.Error:
+        return 0
+
+
+def _campaign(sim: str, n: int, workers: int, store: Path, kill_at: int | None = None) -> dict:
+    """The fault-injected campaign's JSON summary (SIGKILLed once ``kill_at`` trials are stored, then resumed,
+    if set)."""
     argv = CLI + ["trials", "exploratory", "--sim", sim, "--faults", "all", "--n", str(n), "--workers",
                   str(workers), "--store", str(store), "--no-progress", "--json"]
     killed = None
-    if kill_after_s is not None:
+    if kill_at is not None:
         p = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-        time.sleep(kill_after_s)
+        while _stored(store) < kill_at and p.poll() is None:
+            time.sleep(0.2)
+        if p.poll() is not None:
+            raise SystemExit(f"the campaign ended (exit {p.returncode}) before {kill_at} trials were stored")
         os.killpg(p.pid, signal.SIGKILL)
         p.wait()
-        with sqlite3.connect(store) as con:
-            killed = con.execute("SELECT COUNT(*) FROM trial").fetchone()[0]
+        killed = _stored(store)
     t0 = time.perf_counter()
     out = subprocess.run(argv, capture_output=True, text=True, check=True)
     s = json.loads(out.stdout)
@@ -70,7 +82,7 @@ def _emulator_trial(index: int, seed: int) -> dict:
     from sims.vme_emulator import EmulatorConfig, running_emulator
 
     s = trial_seed(seed, index)
-    fault = draw_fault(kinds_for("vme"), "vme", s)
+    fault = draw_fault(kinds_for("vme"), "vme", s, index)
     mis = Misalignment(parse_misalign(DEFAULT_MISALIGN)).draw(misalign_rng(seed, index))
     rec = ReceptacleGeometry(clearance_m=0.001, misalign=mis)
     timed = fault.kind in ("link_loss", "late_reply", "overrun")
@@ -80,14 +92,16 @@ def _emulator_trial(index: int, seed: int) -> dict:
         with backends.open_world("vme", rec, seed=s, link=link, wrist=default_wrist_calibration(),
                                  gec=default_gec(), fault=fault) as world:
             out = run_insertion("exploratory", world.arm, rec, world.judge, params)
-        if os.environ.get("FAULTS_DEBUG"):
-            print(out.failure_mode, out.ticks, out.faults, out.detail[:200], file=sys.stderr)
         probe = server.emulator.testbed.probe
-        off = probe.stopped_tick
-        rec_ = judge_fault(fault, probe, detected_tick=off, detected_by=out.faults[0] if out.faults else
-                           ("the PMAC watchdog" if off is not None else ""), success=out.success,
+        # detected: the controller saw a fault (the tick the world's supply was cut after it); a cut without
+        # one is the end of the run
+        off = probe.stopped_tick if out.faults else None
+        rec_ = judge_fault(fault, probe, detected_tick=off, detected_by=out.faults[0] if out.faults else "",
+                           success=out.success,
                            failure_mode=out.failure_mode, backed_off=out.backed_off,
                            force_limit_n=params.force_limit_n, window=params.average_window, period_s=0.01)
+    if rec_["injected_tick"] is None:  # the run ended before the fault's tick: say how
+        rec_["run_ended"] = f"{out.failure_mode} at tick {out.ticks}" + (f" ({out.faults[0]})" if out.faults else "")
     return rec_
 
 
@@ -109,7 +123,7 @@ def main() -> None:
     ap.add_argument("--emulator", type=int, default=50)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--kill-after-s", type=float, default=60.0, help="SIGKILL the kinematic campaign after this")
+    ap.add_argument("--kill-at", type=int, default=400, help="SIGKILL the kinematic campaign once it has stored this many")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
     from autoinsert.trials.fault_table import fault_table
@@ -119,7 +133,7 @@ def main() -> None:
     for sim, n in (("kinematic", a.kinematic), ("pybullet", a.pybullet)):
         if n:
             t0 = time.perf_counter()
-            s = _campaign(sim, n, a.workers, d / f"{sim}.db", a.kill_after_s if sim == "kinematic" else None)
+            s = _campaign(sim, n, a.workers, d / f"{sim}.db", min(a.kill_at, n // 2) if sim == "kinematic" else None)
             s["wall_s"] = time.perf_counter() - t0
             report[sim] = s
             _print_table(f"{sim}: {s['n']} trials, {s['successes']} seated, failures {s['failure_modes']}, "
@@ -132,7 +146,8 @@ def main() -> None:
             r = _emulator_trial(i, a.seed)
             records.append(r)
             print(f"  emulator trial {i}: {r['kind']} {r['params']} injected {r['injected_tick']} detected "
-                  f"{r['detected_tick']} by {r['detected_by']!r}: {r['ending']}, unsafe {r['unsafe']}", flush=True)
+                  f"{r['detected_tick']} by {r['detected_by']!r}: {r['ending']}, unsafe {r['unsafe']}"
+                  + (f"; the run ended first: {r['run_ended']}" if "run_ended" in r else ""), flush=True)
         report["emulator"] = {"faults": fault_table(records), "wall_s": time.perf_counter() - t0}
         _print_table(f"emulator: {a.emulator} trials, {report['emulator']['wall_s']:.0f} s wall",
                      report["emulator"]["faults"])

@@ -42,6 +42,8 @@ def test_a_trial_fault_is_a_pure_function_of_the_seed():
     assert all(100 <= d.tick <= 8000 for d in drawn)
     jumps = [d for d in drawn if d.kind == "resolver_jump"]
     assert jumps and all(20 <= abs(d.param("counts")) <= 80 and 1 <= d.param("joint") <= 6 for d in jumps)
+    turns = [draw_fault(kinds_for("pybullet"), "pybullet", 7, i).kind for i in range(2 * len(kinds_for("pybullet")))]
+    assert turns == list(kinds_for("pybullet")) * 2  # a campaign's trials take the kinds in turn
     kin = [draw_fault(kinds_for("kinematic"), "kinematic", s) for s in range(100)]
     assert all(50 <= d.tick <= 1000 for d in kin)
     assert all(1 <= d.param("channel") <= 6 for d in kin if d.kind in ("wrist_stuck", "wrist_saturation"))

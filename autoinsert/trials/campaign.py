@@ -168,7 +168,7 @@ class CampaignConfig:
         if self.faults:
             from autoinsert.faults import draw_fault
 
-            fault = draw_fault(self.faults, self.sim, seed).to_json()
+            fault = draw_fault(self.faults, self.sim, seed, index).to_json()
         return TrialSpec(tree=self.tree, sim=self.sim, clearance_m=p.clearance_m,
                          misalign=self.misalignment.draw(misalign_rng(self.seed, index)),
                          seed=seed, config_json=p.config_json, fault_json=fault)
