@@ -6,7 +6,6 @@ The sub-command's ``func`` is tested directly; through ``autoinsert.cli.main``
 
 import argparse
 import json
-import time
 
 import numpy as np
 import pytest
@@ -43,12 +42,11 @@ def wrench_csv(tmp_path_factory):
     return path
 
 
-def test_report_plots_and_overlay_are_written_in_time(pose_csv, tmp_path, capsys):
-    t0 = time.perf_counter()
+def test_report_plots_and_overlay_are_written(pose_csv, tmp_path, capsys):
+    # (the 10 s target for a 400-row log is measured in benchmarks/discrepancy.py, not asserted here: timing
+    # depends on the machine's load)
     assert run([str(pose_csv), "--report", str(tmp_path / "r.json"), "--plots", str(tmp_path / "plots"),
                 "--write-model", str(tmp_path / "ov.yaml")]) == 0
-    wall = time.perf_counter() - t0
-    assert wall < 10.0  # the target for a 400-row log, plots included
     r = json.loads((tmp_path / "r.json").read_text())
     assert r["verdict"] == "explained" and [(e["id"], e["where"]) for e in r["effects"]] == [("joint_offset", 3)]
     pngs = sorted(p.name for p in (tmp_path / "plots").iterdir())
