@@ -12,7 +12,10 @@
   of a step, finer than a micrometre at the slew limit), instead of a serial
   bisection. In the true receptacle's frame every fixture box is axis-aligned
   and every plate box shares the plate's rotation, so the 15 axes are common
-  to all pairs.
+  to all pairs. Each tick's pose is tested by :class:`_FastPairDepths`: the
+  same depths in a few numpy calls, the rotation's share kept while a slide
+  changes the rotation by rounding only, with :class:`_PairDepths` itself
+  deciding whenever a depth is within the fast one's error bound of a threshold.
 - python-fcl box intersections (plate, tubes, handle vs. floor and rails), for
   the pairs the separating-axis test finds overlapping, give the contact
   points and normals; the simulated contact force is the sum of the contact
@@ -27,7 +30,9 @@ tracking); the misalignment is what the planner does not know.
 
 from __future__ import annotations
 
+import itertools
 import math
+import operator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Iterator
@@ -92,18 +97,28 @@ def _objects(boxes: tuple[Box, ...]) -> list[tuple[str, fcl.CollisionObject, np.
     return out
 
 
-def _skew(w: np.ndarray) -> np.ndarray:
+_EYE3, _EYE4 = np.eye(3), np.eye(4)
+_EYE3.flags.writeable = _EYE4.flags.writeable = False
+
+
+def _skew(w: "np.ndarray | tuple[float, float, float]") -> np.ndarray:
     return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
 
 
 def _log3(R: np.ndarray) -> np.ndarray:
-    """Rotation vector of ``R`` (the inverse of :func:`_exp3`)."""
-    c = max(-1.0, min(1.0, (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) / 2.0))
-    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    """Rotation vector of ``R`` (the inverse of :func:`_exp3`).
+
+    In plain floats, operation for operation what numpy did on the matrix's
+    entries (the same IEEE results); near a half turn, numpy as before.
+    """
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+    c = max(-1.0, min(1.0, (r00 + r11 + r22 - 1.0) / 2.0))
+    vx, vy, vz = r21 - r12, r02 - r20, r10 - r01
     angle = math.acos(c)
     if angle < 1e-6:
-        return v / 2.0
+        return np.array((vx / 2.0, vy / 2.0, vz / 2.0))
     if angle > math.pi - 1e-4:  # near a half turn: from the symmetric part
+        v = np.array((vx, vy, vz))
         B = (R + np.eye(3)) / 2.0
         axis = np.sqrt(np.clip(np.diag(B), 0.0, None))
         k = int(np.argmax(axis))
@@ -112,7 +127,8 @@ def _log3(R: np.ndarray) -> np.ndarray:
         if np.dot(axis, v) < 0:
             axis = -axis
         return axis * angle
-    return v * (angle / (2.0 * math.sin(angle)))
+    k = angle / (2.0 * math.sin(angle))
+    return np.array((vx * k, vy * k, vz * k))
 
 
 def _exp3_many(w: np.ndarray) -> np.ndarray:
@@ -127,12 +143,15 @@ def _exp3_many(w: np.ndarray) -> np.ndarray:
     return np.eye(3)[None] + s * K + c * (K @ K)
 
 
-def _exp3(w: np.ndarray) -> np.ndarray:
-    theta = float(np.linalg.norm(w))
+def _exp3(w: tuple[float, float, float]) -> np.ndarray:
+    """Rotation matrix of the rotation vector ``w`` (Rodrigues). The norm and the unit axis in plain floats (the
+    norm of three as numpy's dot sums them, in order); the matrix sums and product numpy's."""
+    wx, wy, wz = w
+    theta = math.sqrt((wx * wx + wy * wy) + wz * wz)
     if theta < 1e-12:
         return np.eye(3)
-    K = _skew(w / theta)
-    return np.eye(3) + math.sin(theta) * K + (1.0 - math.cos(theta)) * (K @ K)
+    K = _skew((wx / theta, wy / theta, wz / theta))
+    return _EYE3 + math.sin(theta) * K + (1.0 - math.cos(theta)) * (K @ K)
 
 
 def _axis_map() -> tuple[np.ndarray, np.ndarray]:
@@ -216,6 +235,97 @@ class _PairDepths:
         return overlap.min(axis=0)
 
 
+def _unit_axes(R: list[list[float]]) -> tuple[list[float], float]:
+    """The 15 separating axes of :func:`_axis_map` for the rotation ``R`` (3 lists), each of unit length, flat
+    (45 floats), and the length of the shortest edge-edge axis before it was normalised. An edge-edge axis that
+    does not exist (parallel edges: squared length below 1e-18) is the fixed frame's x axis, as in
+    :class:`_PairDepths`."""
+    (a, b, c), (d, e, f), (g, h, i) = R
+    out = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    cols = ((a, d, g), (b, e, h), (c, f, i))
+    for ux, uy, uz in cols:
+        n = math.sqrt((ux * ux + uy * uy) + uz * uz)
+        out += (ux / n, uy / n, uz / n)
+    shortest = math.inf
+    for k in range(3):
+        for ux, uy, uz in cols:
+            x, y, z = ((0.0, -uz, uy), (uz, 0.0, -ux), (-uy, ux, 0.0))[k]  # e_k x u
+            n2 = (x * x + y * y) + z * z
+            if n2 < 1e-18:
+                out += (1.0, 0.0, 0.0)
+                shortest = 0.0
+                continue
+            n = math.sqrt(n2)
+            shortest = min(shortest, n)
+            out += (x / n, y / n, z / n)
+    return out, shortest
+
+
+class _FastPairDepths:
+    """:class:`_PairDepths`' depths (P, F) of one pose in six numpy calls, with a bound [m] of how far they may be
+    from its.
+
+    Along each unit axis ``n`` the overlap of plate box ``p`` and fixture box
+    ``f`` is ``S[n, p, f] - |D[n, p, f] - n . t|``: the radii ``S`` and the
+    centres' separation ``D`` without the plate's translation ``t`` depend on
+    its rotation alone, and are kept while it stays close to the rotation they
+    were built for (a slide changes it by rounding only). A rotation that
+    differs by ``delta`` (largest entry) moves a depth by at most
+    ``delta * (4 + 4 / shortest) * lever``, with ``shortest`` the shortest
+    edge-edge axis's length and ``lever`` the boxes' sizes and offsets plus
+    ``|t|`` (1-norms, metres); past ``MAX_ERR_M`` they are rebuilt, and a
+    rotation with an edge-edge axis shorter than ``MIN_AXIS`` is never kept.
+    ``ROUNDING_M`` covers the two formulas' different roundings (about 1e-15 m).
+    """
+
+    MAX_ERR_M = 1e-9
+    MIN_AXIS = 1e-6
+    ROUNDING_M = 1e-12
+
+    def __init__(self, centres: np.ndarray, halves: np.ndarray, fixture_centres: np.ndarray,
+                 fixture_halves: np.ndarray) -> None:
+        self.centres_T = np.ascontiguousarray(centres.T)  # (3, P), tool frame
+        self.halves_T = np.ascontiguousarray(halves.T)
+        self.fix_centres_T = np.ascontiguousarray(fixture_centres.T)  # (3, F), true receptacle frame
+        self.fix_halves_T = np.ascontiguousarray(fixture_halves.T)
+        self.lever_m = float(np.max(np.abs(halves).sum(axis=1) + 2.0 * np.abs(centres).sum(axis=1))
+                             + np.max(np.abs(fixture_halves).sum(axis=1) + np.abs(fixture_centres).sum(axis=1)))
+        self._R: tuple[float, ...] | None = None  # the rotation (9 entries) the kept S and D are for
+        self._gain = math.inf  # 4 + 4 / shortest edge-edge axis of that rotation
+        self._axes = np.zeros((15, 3))
+        self._S = self._D = np.zeros((15, len(centres), len(fixture_centres)))
+
+    def __call__(self, X: np.ndarray, Xl: list[list[float]]) -> tuple[np.ndarray, float]:
+        """The depths (P, F) at the pose ``X`` (4x4 in the true receptacle frame; ``Xl``: its nested lists) and the
+        bound [m] of their difference from :class:`_PairDepths`'."""
+        (a, b, c, tx), (d, e, f, ty), (g, h, i, tz), _ = Xl
+        err = math.inf
+        if self._R is not None:
+            a0, b0, c0, d0, e0, f0, g0, h0, i0 = self._R
+            delta = max(abs(a - a0), abs(b - b0), abs(c - c0), abs(d - d0), abs(e - e0), abs(f - f0),
+                        abs(g - g0), abs(h - h0), abs(i - i0))
+            err = delta * self._gain * (self.lever_m + abs(tx) + abs(ty) + abs(tz))
+        if not err <= self.MAX_ERR_M:
+            self._build([row[:3] for row in Xl[:3]])
+            err = 0.0
+        sep = self._D - (self._axes @ X[:3, 3])[:, None, None]
+        np.abs(sep, out=sep)
+        np.subtract(self._S, sep, out=sep)
+        return np.minimum.reduce(sep, axis=0), err + self.ROUNDING_M
+
+    def _build(self, R: list[list[float]]) -> None:
+        """The axes, radii ``S`` and separations ``D`` of rotation ``R`` (3 lists)."""
+        flat, shortest = _unit_axes(R)
+        L = np.array(flat).reshape(15, 3)
+        M = L @ np.array(R)  # the axes in the plate's (the tool's) frame
+        ra, rb = np.abs(M) @ self.halves_T, np.abs(L) @ self.fix_halves_T  # (15, P), (15, F)
+        self._S = ra[:, :, None] + rb[:, None, :]
+        self._D = (L @ self.fix_centres_T)[:, None, :] - (M @ self.centres_T)[:, :, None]
+        self._axes = L
+        self._R = tuple(R[0] + R[1] + R[2]) if shortest >= self.MIN_AXIS else None
+        self._gain = 4.0 + 4.0 / shortest if shortest > 0.0 else math.inf
+
+
 def box_depths(R: np.ndarray, t: np.ndarray, centres: np.ndarray, halves: np.ndarray,
                fixture_centres: np.ndarray, fixture_halves: np.ndarray) -> np.ndarray:
     """Separating-axis penetration depths of boxes sharing a rotation against axis-aligned boxes.
@@ -239,6 +349,7 @@ class KinematicSim:
         self.period_s = self.config.period_s
         self._rng = np.random.default_rng(self.config.seed)
         self._std = np.asarray(default_model().wrist_noise.stddev, dtype=float)
+        self._std_l = self._std.tolist()
         self.true_receptacle_pose = rec.pose_in_base()
         self._R_inv = np.linalg.inv(self.true_receptacle_pose)
         self._plate_in_tool = rec.plate.plate_in_tool()
@@ -255,23 +366,27 @@ class KinematicSim:
         self._fix_centres = np.array([T[:3, 3] for _, _, T in self._fixture_objs])
         self._fix_halves = np.array([np.asarray(b.size_m) / 2 for b in rec.boxes_in_receptacle()])
         self._req = fcl.CollisionRequest(enable_contact=True, num_max_contacts=16)
+        self._plate_tfs = [fcl.Transform() for _ in self._plate_objs]  # reused, one per plate box
         if start_pose is None:
             start_pose = hover_pose(rec.nominal())
         self._tool = np.asarray(start_pose, dtype=float).copy()
         self._set = self._tool.copy()
         self._goal = self._tool.copy()
         self._tick = 0
-        self._last_motion = np.zeros(3)
+        self._last_motion = np.zeros(3)  # the plate's motion in the last tick [m], base frame (and as floats)
+        self._last_motion_l = (0.0, 0.0, 0.0)
         V = np.array([np.asarray(b.xyz_m) + np.asarray(b.size_m) / 2 * [sx, sy, sz]
                       for b in rec.plate.boxes_in_plate() for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
         self._r_max = float(np.max(np.linalg.norm(V + self._plate_in_tool[:3, 3], axis=1)))  # from the tool origin
         self._sat = _PairDepths(self._centres, self._halves, self._fix_centres, self._fix_halves)
+        self._fast = _FastPairDepths(self._centres, self._halves, self._fix_centres, self._fix_halves)
         self._gap, self._gap_pose = 0.0, None  # _gap_pose: the pose of the last full evaluation, as nested lists
         self._cache_key: list | None = None  # the pose (nested lists) of the cached _pair_depths result
-        self._cache_pairs: np.ndarray | None = None
-        self._contacts: list[Contact] = []
+        self._cache_verdict: tuple[float, list[tuple[int, int]]] | None = None
+        self._raw_contacts: list[tuple] = []  # fcl's (pos, normal, depth) and the boxes' names, at _contacts_key
+        self._contact_objects: list[Contact] | None = None  # the same as Contact objects, made when asked for
         self._contacts_key: list | None = None  # the pose (nested lists) the contacts were found at
-        self._contact_arrays = (np.zeros((0, 3)), np.zeros((0, 3)))
+        self._contact_lists: tuple[list, list] = ([], [])  # their normals (into the plate) and points, as floats
         self.admittance = Admittance(self._plate_in_tool)
         self._displacement: np.ndarray | None = None  # the admittance's, while a compliance is active
         self._last_wrench = np.zeros(6)
@@ -284,18 +399,23 @@ class KinematicSim:
         X = self._R_inv @ tools
         return X[:, :3, :3], X[:, :3, 3]
 
-    def _pair_depths(self, tool_pose: np.ndarray) -> np.ndarray | None:
-        """Penetration depth of every plate box against every fixture box (P, F) at ``tool_pose``.
+    def _pair_depths(self, tool_pose: np.ndarray,
+                     key: list | None = None) -> tuple[float, list[tuple[int, int]]] | None:
+        """The separating-axis verdict at ``tool_pose`` (``key``: its nested lists): the deepest pair's depth [m]
+        (negative: apart) and the overlapping pairs (plate box, fixture box), in the order ``np.nonzero`` gives.
 
         None when the plate cannot touch anything there: since the last full
         evaluation it has moved less than its clearance then (every plate point
         moves at most ``|dt| + angle * r_max``, and the separating-axis gap is a
-        lower bound of the distance), so no pair can overlap. The last result
-        is cached by pose.
+        lower bound of the distance), so no pair can overlap. The last verdict
+        is cached by pose. The depths come from :class:`_FastPairDepths`; when
+        a depth is within its error bound of 0 (overlapping or not), or the
+        deepest within it of ``max_penetration_m`` (the step's test), they come
+        from :class:`_PairDepths`, so that every decision is the one it makes.
         """
-        key = tool_pose.tolist()  # list equality is np.array_equal's (0.0 == -0.0, nan != nan)
+        key = tool_pose.tolist() if key is None else key  # list equality is np.array_equal's (0.0 == -0.0)
         if key == self._cache_key:
-            return self._cache_pairs
+            return self._cache_verdict
         if self._gap > 0.0:
             (a0, a1, a2, a3), (b0, b1, b2, b3), (c0, c1, c2, c3), _ = self._gap_pose
             (x0, x1, x2, x3), (y0, y1, y2, y3), (z0, z1, z2, z3), _ = key
@@ -304,14 +424,27 @@ class KinematicSim:
             c = max(-1.0, min(1.0, (tr - 1.0) / 2.0))
             dx, dy, dz = x3 - a3, y3 - b3, z3 - c3
             if math.sqrt(dx * dx + dy * dy + dz * dz) + math.acos(c) * self._r_max < self._gap:
-                self._cache_key, self._cache_pairs = key, None  # the same verdict for the same pose
+                self._cache_key, self._cache_verdict = key, None  # the same verdict for the same pose
                 return None
         X = self._R_inv @ tool_pose
-        pairs = self._sat(X[:3, :3], X[:3, 3])
-        worst = float(pairs.max())
-        self._gap, self._gap_pose = (-worst, key) if worst < 0.0 else (0.0, None)
-        self._cache_key, self._cache_pairs = key, pairs
-        return pairs
+        depths, err = self._fast(X, X.tolist())
+        flat = depths.ravel().tolist()  # pair (i, j) at i * F + j: np.nonzero's order
+        worst = max(flat)
+        overlapping: list[tuple[int, int]] = []
+        if worst > -err:  # touching, or too close to tell from the fast depths alone
+            near = [v for v in flat if v > -err]
+            if abs(worst - self.config.max_penetration_m) <= err or any(abs(v) <= err for v in near):
+                exact = self._sat(X[:3, :3], X[:3, 3])
+                worst = float(exact.max())
+                I, J = np.nonzero(exact > 0)
+                overlapping = list(zip(I.tolist(), J.tolist()))
+            else:
+                F = depths.shape[1]
+                overlapping = [divmod(k, F) for k, v in enumerate(flat) if v > 0.0]
+        self._gap, self._gap_pose = (-worst - err, key) if worst < -err else (0.0, None)
+        verdict = (worst, overlapping)
+        self._cache_key, self._cache_verdict = key, verdict
+        return verdict
 
     def _depths(self, tools: np.ndarray) -> np.ndarray:
         """Deepest penetration (K,) of each of the tool poses (K, 4, 4); negative: clear of the fixture."""
@@ -319,9 +452,10 @@ class KinematicSim:
         d = box_depths(R, t, self._centres, self._halves, self._fix_centres, self._fix_halves)
         return d.reshape(len(tools), -1).max(axis=1)
 
-    def _depth(self, tool_pose: np.ndarray) -> float:
-        pairs = self._pair_depths(tool_pose)
-        return -self._gap if pairs is None else float(pairs.max())
+    def _depth(self, tool_pose: np.ndarray, key: list | None = None) -> float:
+        """The deepest penetration [m] at ``tool_pose`` (negative: clear of the fixture); ``key``: its nested lists."""
+        verdict = self._pair_depths(tool_pose, key)
+        return -self._gap if verdict is None else verdict[0]
 
     def _normals(self, tool_pose: np.ndarray) -> list[np.ndarray]:
         """Contact normals (base frame, into the plate) of the overlapping pairs: their separating-axis directions."""
@@ -337,31 +471,35 @@ class KinematicSim:
             out.append(self.true_receptacle_pose[:3, :3] @ n)
         return out
 
-    def _fcl_contacts(self, tool_pose: np.ndarray, pair_depths: np.ndarray | None) -> list[Contact]:
-        if pair_depths is None:
-            return []
-        I, J = np.nonzero(pair_depths > 0)
-        if not len(I):
+    def _fcl_contacts(self, tool_pose: np.ndarray, verdict: tuple[float, list[tuple[int, int]]] | None) -> list[tuple]:
+        """fcl's contacts of the overlapping pairs of ``verdict`` at ``tool_pose``: (point, normal from the plate box
+        to the fixture box, depth, plate box, fixture box) each, fcl's own arrays."""
+        if verdict is None or not verdict[1]:
             return []
         W_plate = tool_pose @ self._plate_in_tool
         out = []
-        req, collide, Transform, Result = self._req, fcl.collide, fcl.Transform, fcl.CollisionResult
-        for i, j in zip(I.tolist(), J.tolist()):
+        placed: dict[int, None] = {}
+        req, collide, Result = self._req, fcl.collide, fcl.CollisionResult
+        for i, j in verdict[1]:
             pname, pobj, T = self._plate_objs[i]
             fname, fobj, _ = self._fixture_objs[j]
-            W = W_plate @ T
-            pobj.setTransform(Transform(W[:3, :3], W[:3, 3]))
+            if i not in placed:
+                W = W_plate @ T
+                tf = self._plate_tfs[i]
+                tf.setRotation(W[:3, :3])
+                tf.setTranslation(W[:3, 3])
+                pobj.setTransform(tf)
+                placed[i] = None
             res = Result()
             if collide(pobj, fobj, req, res):
                 for c in res.contacts:
-                    # fcl's normal points from the first object (plate box) to the second (fixture box)
-                    out.append(Contact(np.asarray(c.pos), -np.asarray(c.normal), float(c.penetration_depth), pname, fname))
+                    out.append((c.pos, c.normal, c.penetration_depth, pname, fname))
         return out
 
     def contacts_at(self, tool_pose: np.ndarray) -> list[Contact]:
         """fcl contacts of the plate at ``tool_pose`` with the true fixture (separating-axis test first)."""
         T = np.asarray(tool_pose, dtype=float)
-        return self._fcl_contacts(T, self._pair_depths(T))
+        return _as_contacts(self._fcl_contacts(T, self._pair_depths(T)))
 
     # ---------------------------------------------------------------- CartesianArm
     def start(self) -> ArmSample:
@@ -374,7 +512,7 @@ class KinematicSim:
         if self._stopped:
             return
         T = np.asarray(target, dtype=float)
-        if T.shape != (4, 4) or not np.isfinite(T).all():
+        if T.shape != (4, 4) or not all(map(math.isfinite, T.ravel().tolist())):
             from autoinsert.robot.arm import TargetError
 
             raise TargetError("target pose must be a finite 4x4 matrix")
@@ -398,7 +536,7 @@ class KinematicSim:
         self._displacement = None if compliance is None else np.eye(4)
 
     def at_goal(self) -> bool:
-        return bool(np.abs(self._set - self._goal).max() <= 1e-9)
+        return _max_abs_diff(self._set.tolist(), self._goal.tolist()) <= 1e-9
 
     def stop(self, reason: str) -> None:
         """Stop for good (a fault): the plate stays where it is, later commands and compliance are ignored."""
@@ -413,37 +551,45 @@ class KinematicSim:
         if self._displacement is not None:
             self._displacement = self.admittance.step(self._last_wrench, dt)
             goal = goal @ self._displacement
-        new_set = _slew(self._set, goal, lim.linear_m_s * dt, lim.angular_rad_s * dt)
-        moved = new_set[:3, 3].tolist() != self._set[:3, 3].tolist()
+        set_l = self._set.tolist()
+        new_set, new_l = _slew(self._set, goal, lim.linear_m_s * dt, lim.angular_rad_s * dt, set_l)
+        tool_l = self._tool.tolist()
+        moved = (new_l[0][3], new_l[1][3], new_l[2][3]) != (set_l[0][3], set_l[1][3], set_l[2][3])
         self._set = new_set
-        before = self._tool[:3, 3].copy()
-        if new_set.tolist() == self._tool.tolist():
+        bx, by, bz = tool_l[0][3], tool_l[1][3], tool_l[2][3]
+        if new_l == tool_l:
             self._tool = new_set.copy()
         else:
-            self._tool = self._move_towards(self._tool, new_set)
-        self._last_motion = self._tool[:3, 3] - before if moved else np.zeros(3)
+            self._tool = self._move_towards(self._tool, new_set, new_l)
+            tool_l = new_l if self._tool is new_set else self._tool.tolist()
+        if moved:
+            self._last_motion_l = (tool_l[0][3] - bx, tool_l[1][3] - by, tool_l[2][3] - bz)
+            self._last_motion = np.array(self._last_motion_l)
+        else:
+            self._last_motion_l = (0.0, 0.0, 0.0)
+            self._last_motion = np.zeros(3)
         # the set-point never runs away from a blocked plate (position control would wind up)
-        if np.abs(self._tool - self._set).max() > 1e-9:
+        if tool_l != new_l and _max_abs_diff(tool_l, new_l) > 1e-9:
             self._set = self._tool.copy()
         self._tick += 1
-        return self._sample()
+        return self._sample(tool_l)
 
     # ---------------------------------------------------------------- motion
-    def _move_towards(self, current: np.ndarray, target: np.ndarray) -> np.ndarray:
+    def _move_towards(self, current: np.ndarray, target: np.ndarray, target_l: list | None = None) -> np.ndarray:
         """Where the plate gets when told to go from ``current`` to ``target`` without sinking in.
 
         The largest fraction of the whole step (translation and rotation) that
         does not penetrate is taken; the rest of the *translation* may then slide
         along the touched surfaces. A blocked rotation stays blocked: the plate
-        is never pushed aside to make room for it.
+        is never pushed aside to make room for it. ``target_l``: the target's nested lists, if known.
         """
         tol = self.config.max_penetration_m
-        if self._depth(target) <= tol:
+        if self._depth(target, target_l) <= tol:
             return target
         w = _log3(current[:3, :3].T @ target[:3, :3])
         turning = float(np.linalg.norm(w)) > 1e-12
-        if self._contacts and not turning:  # resting on something already: slide along it
-            slide = _without_normal_motion(current, target, [c.normal for c in self._contacts])
+        if self._raw_contacts and not turning:  # resting on something already: slide along it
+            slide = _without_normal_motion(current, target, [c.normal for c in self._contact_list()])
             if self._depth(slide) <= tol:
                 return slide
             target = slide  # the slide meets something new: go along it as far as that allows, below
@@ -463,45 +609,70 @@ class KinematicSim:
         slide = _without_normal_motion(reached, rest, normals)
         return slide if self._depth(slide) <= tol else reached
 
-    def _sample(self) -> ArmSample:
-        self._update_contacts()
-        wrench = self._contact_wrench(self._contacts)
+    def _sample(self, tool_l: list | None = None) -> ArmSample:
+        """This tick's sample at the plate's pose (``tool_l``: its nested lists, if known): the contacts' wrench
+        plus the wrist's noise, ``wrench + N(0, 1) * std`` channel by channel in plain floats (numpy's ops)."""
+        self._update_contacts(self._tool.tolist() if tool_l is None else tool_l)
+        wrench = self._wrench_values(len(self._raw_contacts))
         if self.config.noise:
-            wrench = wrench + self._rng.normal(0.0, 1.0, 6) * self._std
-        self._last_wrench = wrench
-        return ArmSample(self._tick * self.period_s, self._tick, self._tool.copy(), wrench, self._std.copy())
+            z = self._rng.normal(0.0, 1.0, 6).tolist()
+            wrench = [w + zk * sk for w, zk, sk in zip(wrench, z, self._std_l)]
+        self._last_wrench = np.array(wrench)
+        return ArmSample(self._tick * self.period_s, self._tick, self._tool.copy(), self._last_wrench, self._std.copy())
 
-    def _update_contacts(self) -> None:
-        """The contacts at the plate's pose (kept while it does not move)."""
-        key = self._tool.tolist()
+    def _update_contacts(self, key: list | None = None) -> None:
+        """The contacts at the plate's pose (``key``: its nested lists), kept while it does not move."""
+        key = self._tool.tolist() if key is None else key
         if key == self._contacts_key:
             return
-        self._contacts = self._fcl_contacts(self._tool, self._pair_depths(self._tool))
+        self._raw_contacts = self._fcl_contacts(self._tool, self._pair_depths(self._tool, key))
+        self._contact_objects = None
         self._contacts_key = key
-        if self._contacts:
-            self._contact_arrays = (np.array([c.normal for c in self._contacts]),
-                                    np.array([c.point_m for c in self._contacts]))
+        if self._raw_contacts:
+            normals = []
+            for _, n, _, _, _ in self._raw_contacts:  # fcl's normal points into the fixture: the force's is minus it
+                nx, ny, nz = n.tolist()
+                normals.append((-nx, -ny, -nz))
+            self._contact_lists = (normals, [c[0].tolist() for c in self._raw_contacts])
+
+    def _contact_list(self) -> list[Contact]:
+        """The contacts at the plate's pose, as :class:`Contact` objects (made on the first call for that pose)."""
+        if self._contact_objects is None:
+            self._contact_objects = _as_contacts(self._raw_contacts)
+        return self._contact_objects
 
     def _contact_wrench(self, contacts: list[Contact]) -> np.ndarray:
-        """Constant-magnitude normal force shared over the contacts, friction against the motion; tool frame."""
-        if not contacts:
-            return np.zeros(6)
+        """Constant-magnitude normal force shared over the contacts, friction against the motion; tool frame.
+
+        ``contacts``: the simulator's own contacts (:attr:`contacts`) at the plate's pose (only their number is read).
+        """
+        return np.array(self._wrench_values(len(contacts)))
+
+    def _wrench_values(self, n: int) -> list[float]:
+        """:meth:`_contact_wrench` of the ``n`` contacts at the plate's pose, as six floats."""
+        if not n:
+            return [0.0] * 6
         # In plain floats, operation for operation what the array version did (the same IEEE results): per-contact
-        # normal force, friction along the sliding direction, the forces summed in order; the products with
-        # matrices (BLAS) and the sum of the moments stay numpy. The moments r x f were an F-ordered array
-        # (fancy-indexed columns), whose sum over the contacts numpy does pairwise: so they are summed as one.
-        per = self.config.force_n / len(contacts)
-        N, P = self._contact_arrays
-        tx, ty, tz = self._tool[:3, 3].tolist()
-        motion = self._last_motion
-        sliding = bool(motion.any())
+        # normal force, friction along the sliding direction, the forces summed in order, and the products with the
+        # tool's rotation (numpy multiplies a vector by a matrix in order, without fused multiply-adds); the product
+        # of the normals with the motion and the sum of the moments stay numpy. The moments r x f were an F-ordered
+        # array (fancy-indexed columns), whose sum over the contacts numpy does pairwise: so they are summed as one.
+        per = self.config.force_n / n
+        normals, points = self._contact_lists
+        assert self._contacts_key is not None  # the pose the contacts are for: the plate's
+        (r00, r01, r02, tx), (r10, r11, r12, ty), (r20, r21, r22, tz), _ = self._contacts_key
+        mx, my, mz = self._last_motion_l
+        sliding = mx != 0.0 or my != 0.0 or mz != 0.0  # numpy's any(): nan counts as moving
         if sliding:
-            mx, my, mz = motion.tolist()
-            along = (N @ motion).tolist()
+            if n == 1:  # a (1, 3) by (3,) product: numpy's dot, summed in order
+                (nx, ny, nz), = normals
+                along = [(nx * mx + ny * my) + nz * mz]
+            else:  # numpy's matrix-vector product fuses multiply-adds: left to it
+                along = (np.array(normals) @ self._last_motion).tolist()
             mu_per = self.config.friction * per
         Fx = Fy = Fz = 0.0
         moments = []
-        for k, ((nx, ny, nz), (px, py, pz)) in enumerate(zip(N.tolist(), P.tolist())):
+        for k, ((nx, ny, nz), (px, py, pz)) in enumerate(zip(normals, points)):
             fx, fy, fz = per * nx, per * ny, per * nz
             if sliding:
                 s = along[k]
@@ -517,12 +688,9 @@ class KinematicSim:
             else:
                 Fx, Fy, Fz = Fx + fx, Fy + fy, Fz + fz
             moments.append((ry * fz - rz * fy, rz * fx - rx * fz, rx * fy - ry * fx))
-        M = np.array(moments[0]) if len(moments) == 1 else np.array(moments, order="F").sum(axis=0)
-        R = self._tool[:3, :3]
-        out = np.empty(6)
-        out[:3] = np.array((Fx, Fy, Fz)) @ R
-        out[3:] = M @ R
-        return out
+        Mx, My, Mz = moments[0] if len(moments) == 1 else np.array(moments, order="F").sum(axis=0).tolist()
+        return [(Fx * r00 + Fy * r10) + Fz * r20, (Fx * r01 + Fy * r11) + Fz * r21, (Fx * r02 + Fy * r12) + Fz * r22,
+                (Mx * r00 + My * r10) + Mz * r20, (Mx * r01 + My * r11) + Mz * r21, (Mx * r02 + My * r12) + Mz * r22]
 
     # ---------------------------------------------------------------- truth
     def plate_pose_in_receptacle(self) -> np.ndarray:
@@ -534,7 +702,7 @@ class KinematicSim:
 
     @property
     def contacts(self) -> list[Contact]:
-        return list(self._contacts)
+        return list(self._contact_list())
 
 
 def hover_pose(receptacle: ReceptacleGeometry, height_m: float = 0.06) -> np.ndarray:
@@ -544,25 +712,60 @@ def hover_pose(receptacle: ReceptacleGeometry, height_m: float = 0.06) -> np.nda
     return receptacle.pose_in_base() @ T
 
 
-def _slew(current: np.ndarray, goal: np.ndarray, max_linear_m: float, max_angle_rad: float) -> np.ndarray:
-    """``robot.cartesian.slew_step`` (the same maths, without pinocchio objects)."""
-    dp = goal[:3, 3] - current[:3, 3]
-    dist = math.sqrt(float(dp @ dp))
-    Rrel = current[:3, :3].T @ goal[:3, :3]
-    c = (Rrel[0, 0] + Rrel[1, 1] + Rrel[2, 2] - 1.0) / 2.0
-    if dist <= max_linear_m and c >= math.cos(max_angle_rad):  # within one step: there already
-        return goal.copy()
-    w = _log3(Rrel)
-    ang = math.sqrt(float(w @ w))
+def _slew(current: np.ndarray, goal: np.ndarray, max_linear_m: float, max_angle_rad: float,
+          c: list | None = None) -> tuple[np.ndarray, list]:
+    """``robot.cartesian.slew_step`` (the same maths, without pinocchio objects): the next set-point and its nested
+    lists (``c``: the current one's, if known).
+
+    The translation in plain floats (numpy's dot of three sums in order: the
+    same IEEE results); the rotation products stay numpy's (they fuse
+    multiply-adds), and the test "within one step" is first made on a plain
+    trace, numpy's deciding when the two are within 1e-12 of the limit.
+    """
+    c = current.tolist() if c is None else c
+    g = goal.tolist()
+    dx, dy, dz = g[0][3] - c[0][3], g[1][3] - c[1][3], g[2][3] - c[2][3]
+    dist = math.sqrt((dx * dx + dy * dy) + dz * dz)
+    cos_max = math.cos(max_angle_rad)
+    if dist <= max_linear_m and _turn_within(current, goal, c, g, cos_max):  # within one step: there already
+        return goal.copy(), g
+    w = _log3(current[:3, :3].T @ goal[:3, :3])
+    wx, wy, wz = w.tolist()
+    ang = math.sqrt((wx * wx + wy * wy) + wz * wz)
     frac = 1.0
     if dist > max_linear_m:
         frac = min(frac, max_linear_m / dist)
     if ang > max_angle_rad:
         frac = min(frac, max_angle_rad / ang)
-    out = np.eye(4)
-    out[:3, 3] = current[:3, 3] + frac * dp
-    out[:3, :3] = current[:3, :3] @ _exp3(frac * w)
-    return out
+    out = _EYE4.copy()
+    out[:3, 3] = (c[0][3] + frac * dx, c[1][3] + frac * dy, c[2][3] + frac * dz)
+    out[:3, :3] = current[:3, :3] @ _exp3((frac * wx, frac * wy, frac * wz))
+    return out, out.tolist()
+
+
+def _turn_within(current: np.ndarray, goal: np.ndarray, c: list, g: list, cos_max: float) -> bool:
+    """Is the rotation from ``current`` to ``goal`` (``c``, ``g``: their nested lists) at most the angle whose cosine
+    is ``cos_max``? The trace of ``Rc^T Rg`` in plain floats; within 1e-12 of the limit (they differ by about
+    1e-15), numpy's product decides, as :func:`_slew` always did."""
+    d0 = (c[0][0] * g[0][0] + c[1][0] * g[1][0]) + c[2][0] * g[2][0]
+    d1 = (c[0][1] * g[0][1] + c[1][1] * g[1][1]) + c[2][1] * g[2][1]
+    d2 = (c[0][2] * g[0][2] + c[1][2] * g[1][2]) + c[2][2] * g[2][2]
+    cos = (d0 + d1 + d2 - 1.0) / 2.0
+    if abs(cos - cos_max) > 1e-12:
+        return cos >= cos_max
+    Rrel = current[:3, :3].T @ goal[:3, :3]
+    return bool((Rrel[0, 0] + Rrel[1, 1] + Rrel[2, 2] - 1.0) / 2.0 >= cos_max)
+
+
+def _max_abs_diff(a: list, b: list) -> float:
+    """The largest absolute difference between two poses' entries (nested lists)."""
+    return max(map(abs, map(operator.sub, itertools.chain.from_iterable(a), itertools.chain.from_iterable(b))))
+
+
+def _as_contacts(raw: list[tuple]) -> list[Contact]:
+    """:class:`Contact` objects of :meth:`KinematicSim._fcl_contacts`' tuples (the normal turned into the plate)."""
+    return [Contact(np.asarray(pos), -np.asarray(normal), float(depth), pname, fname)
+            for pos, normal, depth, pname, fname in raw]
 
 
 def _without_normal_motion(current: np.ndarray, target: np.ndarray, normals: list[np.ndarray]) -> np.ndarray:

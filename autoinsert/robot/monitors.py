@@ -12,8 +12,9 @@ gives: the readings, the commands the controller wrote, and the clock.
   one channel identical for several ticks while the others change is a stuck
   channel (``<name>_stuck``); a channel at its converter's full scale is
   saturated (``<name>_saturated``). Only a channel that has been changing
-  every tick (:data:`LIVE_TICKS`) counts: a noise-free source repeats by
-  design. A channel is saturated after ``saturation_ticks`` at full scale
+  every tick (:data:`LIVE_TICKS`) counts as stuck: a noise-free source
+  repeats by design (and its repeat rate, near one, puts off the whole
+  reading's frozen verdict for thousands of ticks). A channel is saturated after ``saturation_ticks`` at full scale
   (the testbed's rigid impacts spike one reading past the range: measured,
   single ticks only in fault-free runs). A converter's quantization makes a quiet channel repeat now and
   then: the runs that count are those as unlikely as one in 1e9 at the
@@ -115,11 +116,14 @@ class ChannelMonitor:
         limits, and as many as make the run as unlikely as one in 1e9 (1e12 for the whole reading) at the
         repeat rate each channel has shown: a run checks some 1e5 channel-ticks."""
         assert self._repeats is not None and self._changes is not None
-        p = (self._repeats + 0.1) / (self._repeats + self._changes + 1.0)  # a float channel: ~0; quantized: ~0.05
-        logp = np.log(np.minimum(p, 0.999))
         lim = self.limits
-        each = np.maximum(lim.stuck_ticks, np.ceil(math.log(1e-9) / logp)).astype(int)
-        whole = max(lim.frozen_ticks, int(math.ceil(math.log(1e-12) / float(logp.sum()))))
+        p = (self._repeats + 0.1) / (self._repeats + self._changes + 1.0)  # a float channel: ~0; quantized: ~0.05
+        each = np.maximum(lim.stuck_ticks, np.ceil(math.log(1e-9) / np.log(np.minimum(p, 0.999)))).astype(int)
+        # the whole reading counts the runs going on too (a source that never changes has no noise to lose);
+        # a stuck channel is judged only once it has shown its noise (live), so its own run may not count
+        shown = self._repeats + self._run
+        p_all = (shown + 0.1) / (shown + self._changes + 1.0)
+        whole = max(lim.frozen_ticks, int(math.ceil(math.log(1e-12) / float(np.log(np.minimum(p_all, 0.999)).sum()))))
         return each, whole
 
     def update(self, values: np.ndarray) -> tuple[str, ...]:
@@ -134,10 +138,12 @@ class ChannelMonitor:
             self._repeats = np.zeros(v.shape)
             self._changes = np.zeros(v.shape)
             self._run = np.zeros(v.shape, dtype=int)
+            self._all_run = 0
         assert self._repeats is not None and self._changes is not None
         self._repeats = self._repeats + np.where(~same, self._run, 0)  # a run of repeats ended
         self._changes = self._changes + ~same
         self._run = np.where(same, self._run + 1, 0)
+        self._all_run = self._all_run + 1 if same.all() else 0  # every channel repeated: no new reading
         # a channel is live once it has changed LIVE_TICKS ticks in a row: it carries noise, so a repeat of it
         # is a fault (a scripted or noise-free source repeats by design and is never live)
         self._live = np.where(same, self._live, self._changing + 1 >= LIVE_TICKS)
@@ -146,7 +152,7 @@ class ChannelMonitor:
         self._prev = v.copy()
         out = []
         each, whole = self._run_needed()
-        if self._live.all() and (self._stuck >= whole).all():
+        if self._all_run >= whole:
             out.append(f"{self.name}_frozen")
         elif (self._stuck >= each).any():
             out.append(f"{self.name}_stuck ch{int(np.argmax(self._stuck >= each)) + 1}")

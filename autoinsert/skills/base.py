@@ -51,7 +51,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import TYPE_CHECKING, Any, ClassVar, Sequence
+from typing import TYPE_CHECKING, Any, ClassVar, Iterator, Sequence
 
 import numpy as np
 import pinocchio as pin
@@ -71,6 +71,8 @@ __all__ = ["ArmSkill", "MotionAndForce", "ForceOnly", "PhaseStep", "StepContext"
 
 Z = np.array([0.0, 0.0, 1.0])
 _STORAGE = py_trees.blackboard.Blackboard.storage  # cleared in place by Blackboard.clear(), never replaced
+_STATUSES = tuple(Status)  # membership by identity first: no enum hashing
+_DEFAULT_PARAMS = InsertionParams()
 _SAMPLE_KEY, _BELIEF_KEY, _WRENCH_KEY, _COMMAND_KEY, _CONTACT_KEY = (
     f"{NAMESPACE}/{k}" for k in (KEYS.SAMPLE, KEYS.BELIEF, KEYS.WRENCH, KEYS.COMMAND, KEYS.CONTACT))
 
@@ -102,16 +104,19 @@ class ArmSkill(py_trees.behaviour.Behaviour):
         super().__init__(name)
         self.arm: CartesianArm | None = None
         self.receptacle: ReceptacleGeometry | None = None
-        self.params = InsertionParams()
+        self.params = _DEFAULT_PARAMS  # frozen: one instance serves every skill until setup() hands theirs
         self.bb = self.attach_blackboard_client(name=name, namespace=NAMESPACE)
         for key in (KEYS.SAMPLE, KEYS.WRENCH, KEYS.T_S, KEYS.CONTACT):
             self.bb.register_key(key=key, access=Access.READ)
         for key in (KEYS.BELIEF, KEYS.COMMAND, KEYS.PHASE, KEYS.FAILURE, KEYS.WORKSPACE_OK):
             self.bb.register_key(key=key, access=Access.WRITE)
         self._B_seen: np.ndarray | None = None
-        self._now_sample: object = None
+        self._now_sample: object = None  # the sample and the belief this tick's values below are for
         self._now_B: object = None
-        self._now_value: tuple = ()
+        self._now_P: np.ndarray | None = None  # this tick's plate pose, tool rotation, tool origin, force (believed)
+        self._now_R: np.ndarray | None = None
+        self._now_origin: np.ndarray | None = None
+        self._now_F: np.ndarray | None = None
         self._B_inv = np.eye(4)
         self._tool_from_plate = np.eye(4)
         self._plate_in_tool = np.eye(4)
@@ -135,6 +140,24 @@ class ArmSkill(py_trees.behaviour.Behaviour):
         params = kwargs.get("params")
         if isinstance(params, InsertionParams):
             self.params = replace(params, **self.param_overrides) if self.param_overrides else params  # type: ignore[arg-type]
+
+    def tick(self) -> Iterator[py_trees.behaviour.Behaviour]:
+        """py_trees' ``Behaviour.tick()``, step for step (initialise when not running, ``update()``, stop on a
+        terminal status, yield itself), without its per-tick costs: the debug message only when py_trees logs
+        them, the status checked against a tuple instead of a fresh list of the enum (as in
+        :mod:`autoinsert.trees.ticking`)."""
+        if py_trees.logging.level < py_trees.logging.Level.INFO:
+            self.logger.debug(f"{self.__class__.__name__}.tick()")
+        if self.status != Status.RUNNING:
+            self.initialise()
+        new_status = self.update()
+        if new_status not in _STATUSES:
+            self.logger.error(f"A behaviour returned an invalid status, setting to INVALID [{new_status}][{self.name}]")
+            new_status = Status.INVALID
+        if new_status != Status.RUNNING:
+            self.stop(new_status)
+        self.status = new_status
+        yield self
 
     @property
     def dt(self) -> float:
@@ -162,17 +185,36 @@ class ArmSkill(py_trees.behaviour.Behaviour):
     def set_belief(self, B: np.ndarray) -> None:
         self.bb.set(KEYS.BELIEF, np.asarray(B, dtype=float).copy())
 
-    def _now(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """This tick's plate pose, tool rotation and tool origin (believed frame) and wrench, computed once."""
-        sample, B = self.sample, self.belief
+    def _this_tick(self) -> ArmSample:
+        """This tick's sample; the values derived from it and the belief (below) are forgotten when either changed,
+        and each is computed on first use, once a tick."""
+        sample, B = _STORAGE[_SAMPLE_KEY], _STORAGE[_BELIEF_KEY]
         if sample is not self._now_sample or B is not self._now_B:
-            tool = sample.tool_pose
-            Binv = self._belief_inv()
-            P = Binv @ tool @ self._plate_in_tool
-            R = Binv[:3, :3] @ tool[:3, :3]
-            self._now_value = (P, R, Binv[:3, :3] @ tool[:3, 3] + Binv[:3, 3], _STORAGE[_WRENCH_KEY])
             self._now_sample, self._now_B = sample, B
-        return self._now_value
+            self._now_P = self._now_R = self._now_origin = self._now_F = None
+        return sample
+
+    def _plate_now(self) -> np.ndarray:
+        """This tick's believed plate pose (not a copy: callers must not change it)."""
+        sample = self._this_tick()
+        if self._now_P is None:
+            self._now_P = self._belief_inv() @ sample.tool_pose @ self._plate_in_tool
+        return self._now_P
+
+    def _rotation_now(self) -> np.ndarray:
+        """This tick's tool rotation in the believed frame."""
+        sample = self._this_tick()
+        if self._now_R is None:
+            self._now_R = self._belief_inv()[:3, :3] @ sample.tool_pose[:3, :3]
+        return self._now_R
+
+    def _now(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """This tick's plate pose, tool rotation and tool origin (believed frame) and averaged wrench."""
+        P, R = self._plate_now(), self._rotation_now()
+        if self._now_origin is None:
+            Binv, tool = self._belief_inv(), self._now_sample.tool_pose  # type: ignore[attr-defined]
+            self._now_origin = Binv[:3, :3] @ tool[:3, 3] + Binv[:3, 3]
+        return P, R, self._now_origin, _STORAGE[_WRENCH_KEY]
 
     def contact_estimate(self) -> "ContactEstimate | None":
         """The perception's contact estimate for this tick's averaged wrench (None when the sensing handler was
@@ -182,12 +224,14 @@ class ArmSkill(py_trees.behaviour.Behaviour):
 
     def plate_pose(self) -> np.ndarray:
         """The plate pose the arm believes, in the believed receptacle frame."""
-        return self._now()[0].copy()
+        return self._plate_now().copy()
 
     def force_B(self) -> np.ndarray:
         """Averaged contact force on the plate [N], in the believed receptacle axes."""
-        _, R, _, w = self._now()
-        return R @ w[:3]
+        R = self._rotation_now()
+        if self._now_F is None:
+            self._now_F = R @ _STORAGE[_WRENCH_KEY][:3]
+        return self._now_F.copy()
 
     def moment_B_about(self, point_B: np.ndarray) -> np.ndarray:
         """Averaged contact moment [Nm] about ``point_B`` (believed frame), in believed axes."""
@@ -260,7 +304,10 @@ class ArmSkill(py_trees.behaviour.Behaviour):
         except TargetError as exc:
             self.arm.hold()
             return str(exc)
-        setattr(self.bb, KEYS.COMMAND, T)
+        if py_trees.blackboard.Blackboard.activity_stream is None:
+            _STORAGE[_COMMAND_KEY] = T  # what the client's write ends in, without its per-write checks
+        else:  # someone records blackboard activity: write through the client so that it is logged
+            setattr(self.bb, KEYS.COMMAND, T)
         return None
 
     def step(self, P: np.ndarray, translation: np.ndarray, turn_rad: float = 0.0,

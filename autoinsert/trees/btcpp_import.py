@@ -31,6 +31,7 @@ file, the line and the node.
 from __future__ import annotations
 
 import inspect
+import math
 import xml.etree.ElementTree as ET
 import xml.parsers.expat
 from dataclasses import fields, replace
@@ -42,7 +43,8 @@ import py_trees
 from ..robot.model import ModelError
 from ..skills import (CONTACT_SENSING, SENSING_VARIANTS, ArmSkill, CheckHeight, FitRailLine, InsertionParams,
                       LevelOverSeat, SquareToRail, TouchRail, for_sensing, link_steps)
-from .guards import BackOff, SimTimeout, force_guard, sensor_guard, workspace_guard
+from .guards import BackOff, Retry, SimTimeout, force_guard, sensor_guard, workspace_guard
+from .ticking import Selector, Sequence
 from .phases import rotate_into_place, square_to_rail, verify_seated
 
 __all__ = ["load_btcpp_tree", "SKILLS", "GUARDS"]
@@ -75,6 +77,12 @@ class _Element(ET.Element):
 def _shown(v: object, limit: int = 60) -> str:
     """``repr(v)``, cut short for an error message."""
     text = repr(v)
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
+def _cut(text: str, limit: int = 300) -> str:
+    """``text`` on one line, cut short for an error message."""
+    text = " ".join(text.split())
     return text if len(text) <= limit else text[:limit] + "..."
 
 
@@ -119,7 +127,8 @@ class _Importer:
 
     def fail(self, e: ET.Element, why: str) -> ModelError:
         name = e.get("name")
-        what = f"{e.tag} {_shown(name)}" if name else e.tag
+        tag = _cut(e.tag, 60)
+        what = f"{tag} {_shown(name)}" if name else tag
         return ModelError(f"{self.path}:{getattr(e, 'line', 0)}: {what}: {why}")
 
     def children(self, e: ET.Element) -> list[ET.Element]:
@@ -127,10 +136,12 @@ class _Importer:
 
     def tree(self, tree_id: str, at: ET.Element) -> py_trees.behaviour.Behaviour:
         if tree_id not in self.trees:
+            ids = [_shown(t, 40) for t in self.trees]
+            more = f" and {len(ids) - 10} more" if len(ids) > 10 else ""
             raise self.fail(at, f"no BehaviorTree with ID {_shown(tree_id)}; the file has "
-                                f"{', '.join(_shown(t, 40) for t in self.trees)}")
+                                f"{', '.join(ids[:10])}{more}")
         if tree_id in self._stack:
-            raise self.fail(at, f"sub-tree {tree_id!r} includes itself")
+            raise self.fail(at, f"sub-tree {_shown(tree_id)} includes itself")
         body = self.children(self.trees[tree_id])
         if len(body) != 1:
             raise self.fail(self.trees[tree_id], f"a BehaviorTree has one root node, this one has {len(body)}")
@@ -149,9 +160,9 @@ class _Importer:
             if tag == "ReactiveSequence" and kids and kids[0].tag in GUARDS:
                 return self.guard(e, kids)
             self.ports(e, ())
-            cls = py_trees.composites.Sequence if "Sequence" in tag else py_trees.composites.Selector
+            cls = Sequence if "Sequence" in tag else Selector
             children = [self.node(k) for k in kids]
-            if cls is py_trees.composites.Sequence:
+            if cls is Sequence:
                 link_steps(children)  # the steps of a phase that is tree structure share its context
             return cls(name, memory=not tag.startswith("Reactive"), children=children)
         if tag in DECORATORS:
@@ -167,7 +178,7 @@ class _Importer:
             return self.skill(e, SKILLS[tag], name)
         known = sorted(set(SKILLS) | set(LEGACY_PHASES)) + sorted(GUARDS) + \
             sorted(CONTROLS + DECORATORS + LEAVES + ("SubTree",))
-        raise self.fail(e, f"unknown node ID {tag!r}; known: {', '.join(known)}")
+        raise self.fail(e, f"unknown node ID {_shown(tag)}; known: {', '.join(known)}")
 
     def leaf(self, e: ET.Element, kids: list[ET.Element]) -> None:
         if kids:
@@ -187,7 +198,7 @@ class _Importer:
         if tag == "RetryUntilSuccessful":
             n = self.number(e, "num_attempts", int, required=True)
             self.ports(e, ("num_attempts",))
-            return py_trees.decorators.Retry(name, self.one_child(e, kids), num_failures=n)
+            return Retry(name, self.one_child(e, kids), num_failures=n)
         self.ports(e, ())
         cls: Any = {"Inverter": py_trees.decorators.Inverter, "ForceSuccess": py_trees.decorators.FailureIsSuccess,
                     "ForceFailure": py_trees.decorators.SuccessIsFailure}[tag]
@@ -212,13 +223,17 @@ class _Importer:
             if required:
                 raise self.fail(e, f"port {port} is required")
             return None
+        # through a float: NaN, infinities and numbers too large for one (they would overflow later) are refused
         try:
-            v = typ(float(text)) if typ is int and float(text).is_integer() else typ(text)
+            x = float(text)
         except ValueError:
-            raise self.fail(e, f"port {port}: expected {'an integer' if typ is int else 'a number'}, got {text!r}") \
-                from None
-        if isinstance(v, (int, float)) and v < 0:
-            raise self.fail(e, f"port {port}: expected a number >= 0, got {text!r}")
+            x = math.nan
+        if not math.isfinite(x) or (typ is int and not x.is_integer()):
+            raise self.fail(e, f"port {port}: expected {'an integer' if typ is int else 'a finite number'}, got "
+                               f"{_shown(text)}")
+        v = int(x) if typ is int else x
+        if v < 0:
+            raise self.fail(e, f"port {port}: expected a number >= 0, got {_shown(text)}")
         return v
 
     def ports(self, e: ET.Element, own: tuple[str, ...]) -> None:
@@ -226,7 +241,7 @@ class _Importer:
         for k, v in e.attrib.items():
             if k in _IGNORED or k in own or (v.startswith("{") and v.endswith("}")):
                 continue
-            raise self.fail(e, f"unknown port {k!r}" + (f"; its ports: {', '.join(own)}" if own else
+            raise self.fail(e, f"unknown port {_shown(k)}" + (f"; its ports: {', '.join(own)}" if own else
                                                        " (this node has no ports)"))
 
     def legacy(self, e: ET.Element, tag: str, name: str) -> py_trees.behaviour.Behaviour:
@@ -234,7 +249,8 @@ class _Importer:
         mode; its parameter ports are every one of its behaviours' own."""
         mode = e.get("contact_sensing") or self.params.contact_sensing
         if mode not in CONTACT_SENSING:
-            raise self.fail(e, f"port contact_sensing: expected one of {', '.join(CONTACT_SENSING)}, got {mode!r}")
+            raise self.fail(e, f"port contact_sensing: expected one of {', '.join(CONTACT_SENSING)}, got "
+                               f"{_shown(mode)}")
         cls = SKILLS.get(tag)
         if cls is not None:
             try:
@@ -264,7 +280,7 @@ class _Importer:
             try:
                 replace(self.params, **overrides)
             except ModelError as exc:
-                raise self.fail(e, str(exc)) from None
+                raise self.fail(e, _cut(str(exc))) from None
         return overrides
 
     def skill(self, e: ET.Element, cls: type, name: str, any_param: bool = False) -> py_trees.behaviour.Behaviour:
@@ -300,10 +316,11 @@ class _Importer:
             try:
                 return tuple(int(x) for x in text.split(";") if x.strip())
             except ValueError:
-                raise self.fail(e, f"port {port}: expected axis numbers separated by ';', got {text!r}") from None
+                raise self.fail(e, f"port {port}: expected axis numbers separated by ';', got {_shown(text)}") \
+                    from None
         if isinstance(default, bool):
             if text not in ("true", "false"):
-                raise self.fail(e, f"port {port}: expected true or false, got {text!r}")
+                raise self.fail(e, f"port {port}: expected true or false, got {_shown(text)}")
             return text == "true"
         typ = int if isinstance(default, int) else float
         return self.number(e, port, typ)
@@ -316,7 +333,7 @@ class _Importer:
             return int(text) if typ in ("int", int) else float(text)
         except ValueError:
             kind = "an integer" if typ in ("int", int) else "a number"
-            raise self.fail(e, f"port {f}: expected {kind}, got {text!r}") from None
+            raise self.fail(e, f"port {f}: expected {kind}, got {_shown(text)}") from None
 
 
 def load_btcpp_tree(path: str | Path, params: InsertionParams | None = None) -> py_trees.behaviour.Behaviour:

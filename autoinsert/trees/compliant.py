@@ -14,6 +14,7 @@ import py_trees
 
 from ..skills import InsertionParams, PitchCornerContact, SeatCompliant, for_sensing
 from .exploratory import guarded, phase
+from .ticking import Sequence
 
 __all__ = ["compliant_tree"]
 
@@ -22,7 +23,7 @@ def compliant_tree(params: InsertionParams) -> py_trees.behaviour.Behaviour:
     """Pitch a corner onto the floor (its height and tilt), then seat the plate compliantly: with the behaviours
     for ``params.contact_sensing``."""
     mode = params.contact_sensing
-    placement = py_trees.composites.Sequence(
+    placement = Sequence(
         "Compliant placement", memory=True,
         children=[phase(for_sensing(PitchCornerContact, mode)(), params),
                   phase(for_sensing(SeatCompliant, mode)(), params)],

@@ -8,6 +8,7 @@ from ..skills import DirectInsert, InsertionParams, for_sensing
 from .exploratory import guarded
 from .phases import verify_seated
 from .guards import SimTimeout
+from .ticking import Sequence
 
 __all__ = ["direct_tree"]
 
@@ -15,7 +16,7 @@ __all__ = ["direct_tree"]
 def direct_tree(params: InsertionParams) -> py_trees.behaviour.Behaviour:
     """Lower, correct by the rule, verify: with the behaviours for ``params.contact_sensing``."""
     insert, verify = for_sensing(DirectInsert, params.contact_sensing)(), verify_seated(params)
-    placement = py_trees.composites.Sequence(
+    placement = Sequence(
         "Direct placement",
         memory=True,
         children=[

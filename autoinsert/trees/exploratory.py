@@ -26,8 +26,9 @@ from __future__ import annotations
 import py_trees
 
 from ..skills import InsertionParams, PitchCornerContact, for_sensing
-from .guards import BackOff, SimTimeout, force_guard, sensor_guard, workspace_guard
+from .guards import BackOff, Retry, SimTimeout, force_guard, sensor_guard, workspace_guard
 from .phases import rotate_into_place, slide_to_rail, square_to_rail, verify_seated
+from .ticking import Selector, Sequence
 
 __all__ = ["exploratory_tree", "guarded", "phase"]
 
@@ -36,18 +37,18 @@ def guarded(name: str, placement: py_trees.behaviour.Behaviour, params: Insertio
     """``placement`` under the force, sensor and workspace guards and the total timeout; back off on failure."""
     body = force_guard(sensor_guard(workspace_guard(SimTimeout("Total time", placement, params.total_timeout_s))),
                        params.force_limit_n)
-    abort = py_trees.composites.Sequence(
+    abort = Sequence(
         "Back off and abort", memory=True,
         children=[BackOff(), py_trees.behaviours.Failure("Abort")],
     )
-    return py_trees.composites.Selector(name, memory=True, children=[body, abort])
+    return Selector(name, memory=True, children=[body, abort])
 
 
 def phase(skill: py_trees.behaviour.Behaviour, params: InsertionParams, retries: int = 0) -> py_trees.behaviour.Behaviour:
     """``skill`` (a behaviour or a phase's sub-tree) under its own timeout, retried ``retries`` times."""
     timed = SimTimeout(f"{skill.name} timeout", skill, params.phase_timeout_s)
     if retries:
-        return py_trees.decorators.Retry(f"Retry {skill.name}", timed, num_failures=retries + 1)
+        return Retry(f"Retry {skill.name}", timed, num_failures=retries + 1)
     return timed
 
 
@@ -55,7 +56,7 @@ def exploratory_tree(params: InsertionParams) -> py_trees.behaviour.Behaviour:
     """Pitch a corner onto the floor, slide it to the x rail, square to it, slide to the y rail, rotate into place,
     verify: with the behaviours for ``params.contact_sensing``."""
     mode = params.contact_sensing
-    placement = py_trees.composites.Sequence(
+    placement = Sequence(
         "Exploratory placement",
         memory=True,
         children=[

@@ -1,13 +1,18 @@
-"""Guards as tree structure: force limit, sensor sanity, workspace, simulated-time timeouts, back-off.
+"""Guards as tree structure: force limit, sensor sanity, workspace, simulated-time timeouts, retries, back-off.
 
 These are what a reviewer sees in the tree's picture: every skill runs under
 them, and none of them is hidden inside a skill.
+
+They are py_trees' own decorators (``EternalGuard``, ``Timeout``, ``Retry``)
+with a cheaper ``tick()`` (:mod:`.ticking`): every tick of a kinematic trial
+passes through six or seven of them. The nodes, their names, kinds and
+parameters are py_trees' (the pictures and the BT.CPP export see the same tree).
 """
 
 from __future__ import annotations
 
 import functools
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 import py_trees
@@ -15,8 +20,9 @@ from py_trees.common import Access, Status
 
 from ..skills.base import ArmSkill
 from ..skills.context import KEYS, NAMESPACE
+from .ticking import decorator_tick
 
-__all__ = ["SimTimeout", "force_guard", "sensor_guard", "workspace_guard", "BackOff"]
+__all__ = ["SimTimeout", "EternalGuard", "Retry", "force_guard", "sensor_guard", "workspace_guard", "BackOff"]
 
 
 def _key(k: str) -> str:
@@ -29,6 +35,49 @@ def _key(k: str) -> str:
 _STORAGE = py_trees.blackboard.Blackboard.storage
 _FORCE_KEY, _SENSOR_KEY, _WORKSPACE_KEY, _T_KEY = (_key(k) for k in (KEYS.FORCE_N, KEYS.SENSOR_OK, KEYS.WORKSPACE_OK,
                                                                     KEYS.T_S))
+
+
+class EternalGuard(py_trees.decorators.EternalGuard):
+    """Run the child only while the condition holds, checked before every tick (py_trees' EternalGuard, with the
+    cheaper tick)."""
+
+    def tick(self) -> Iterator[py_trees.behaviour.Behaviour]:
+        """py_trees' ``EternalGuard.tick()``: the condition first; false, the child is stopped and the guard fails;
+        true, the decorator's tick (:func:`.ticking.decorator_tick`, written out here: the guards sit at the top of
+        the tree, where every node's yield passes through them)."""
+        debug = py_trees.logging.level < py_trees.logging.Level.INFO
+        if debug:
+            self.logger.debug(f"{self.__class__.__name__}.tick()")
+        result = self.condition()
+        if isinstance(result, Status):
+            result = result != Status.FAILURE
+        elif not isinstance(result, bool):
+            error_message = f"conditional check must return 'bool' or 'common.Status' [{type(result)}]"
+            self.logger.error(f"The {error_message}")
+            raise RuntimeError(error_message)
+        if not result:
+            self.stop(Status.FAILURE)
+            yield self
+            return
+        if debug:
+            self.logger.debug(f"{self.__class__.__name__}.tick()")
+        if self.status != Status.RUNNING:
+            self.initialise()
+        yield from self.decorated.tick()
+        new_status = self.update()  # the child's status: always a valid one
+        if new_status != Status.RUNNING:
+            self.stop(new_status)
+        self.status = new_status
+        yield self
+
+
+class Retry(py_trees.decorators.Retry):
+    """Run the child again after a failure, up to ``num_failures`` attempts (py_trees' Retry, its tick by
+    :func:`.ticking.decorator_tick`)."""
+
+    def tick(self) -> Iterator[py_trees.behaviour.Behaviour]:
+        """py_trees' ``Decorator.tick()``."""
+        return decorator_tick(self)
 
 
 class SimTimeout(py_trees.decorators.Timeout):
@@ -57,6 +106,10 @@ class SimTimeout(py_trees.decorators.Timeout):
             return Status.FAILURE
         return self.decorated.status
 
+    def tick(self) -> Iterator[py_trees.behaviour.Behaviour]:
+        """py_trees' ``Decorator.tick()``."""
+        return decorator_tick(self)
+
 
 def _force_below(limit_n: float, blackboard: Any) -> bool:
     return float(_STORAGE[_FORCE_KEY]) < limit_n
@@ -64,7 +117,7 @@ def _force_below(limit_n: float, blackboard: Any) -> bool:
 
 def force_guard(child: py_trees.behaviour.Behaviour, limit_n: float) -> py_trees.decorators.EternalGuard:
     """Run ``child`` only while the averaged contact force stays below ``limit_n``."""
-    return py_trees.decorators.EternalGuard(
+    return EternalGuard(
         name=f"Force < {limit_n:g} N",
         child=child,
         condition=functools.partial(_force_below, limit_n),
@@ -78,7 +131,7 @@ def _sensor_ok(blackboard: Any) -> bool:
 
 def sensor_guard(child: py_trees.behaviour.Behaviour) -> py_trees.decorators.EternalGuard:
     """Run ``child`` only while the wrist readings are sane (finite, changing, within range)."""
-    return py_trees.decorators.EternalGuard(
+    return EternalGuard(
         name="Sensors sane", child=child, condition=_sensor_ok, blackboard_keys=[_key(KEYS.SENSOR_OK)]
     )
 
@@ -89,7 +142,7 @@ def _in_workspace(blackboard: Any) -> bool:
 
 def workspace_guard(child: py_trees.behaviour.Behaviour) -> py_trees.decorators.EternalGuard:
     """Run ``child`` only while every commanded pose is inside the workspace and the joint limits."""
-    return py_trees.decorators.EternalGuard(
+    return EternalGuard(
         name="Within workspace and joint limits", child=child, condition=_in_workspace,
         blackboard_keys=[_key(KEYS.WORKSPACE_OK)],
     )

@@ -16,6 +16,7 @@ import py_trees
 from ..skills import (FORCE_ONLY, CheckHeight, FitRailLine, InsertionParams, LevelOverSeat, LiftOffRails,
                       LowerIntoOpening, ProbeRail, SettleAgainstRail, SlideToRail, SquareToRail, TouchRail, for_sensing,
                       link_steps)
+from .ticking import Sequence
 
 __all__ = ["steps", "square_to_rail", "rotate_into_place", "verify_seated", "slide_to_rail", "SQUARE_BY_TOUCHES",
            "ROTATE_INTO_PLACE", "VERIFY_SEATED"]
@@ -28,7 +29,7 @@ VERIFY_SEATED = "VerifySeated"
 def steps(name: str, children: list[py_trees.behaviour.Behaviour]) -> py_trees.composites.Sequence:
     """A phase as tree structure: a memory sequence of ``children`` whose steps share one context."""
     link_steps(children)
-    return py_trees.composites.Sequence(name, memory=True, children=children)
+    return Sequence(name, memory=True, children=children)
 
 
 def square_to_rail(params: InsertionParams) -> py_trees.behaviour.Behaviour:

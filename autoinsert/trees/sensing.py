@@ -70,7 +70,7 @@ class Sensing:
     def __init__(self, params: InsertionParams, belief: np.ndarray, name: str = "sensing",
                  receptacle: object = None) -> None:
         self.params = params
-        self.window: deque[np.ndarray] = deque(maxlen=params.average_window)
+        self.window: deque[list[float]] = deque(maxlen=params.average_window)  # the readings, as lists of six
         self.bb = py_trees.blackboard.Client(name=name, namespace=NAMESPACE)
         for key in (KEYS.SAMPLE, KEYS.T_S, KEYS.WRENCH, KEYS.FORCE_N, KEYS.PEAK_FORCE_N, KEYS.SENSOR_OK,
                     KEYS.BELIEF, KEYS.WORKSPACE_OK, KEYS.FAILURE, KEYS.PHASE, KEYS.COMMAND, KEYS.CONTACT):
@@ -94,7 +94,7 @@ class Sensing:
         self.bb.set(KEYS.PEAK_FORCE_N, 0.0)
         self.bb.set(KEYS.COMMAND, None)
         self._last: list[float] | None = None
-        self._sum = np.zeros(6)
+        self._sum = [0.0] * 6  # the window's running sum, channel by channel
         self._n_added = 0
         self._same = 0
         self.peak_force_n = 0.0
@@ -105,9 +105,11 @@ class Sensing:
         assert all(self.bb.remappings[k] == k and k in self.bb.write for k in self._slots)
 
     def ingest(self, sample: ArmSample) -> None:
-        w = np.asarray(sample.wrench_tool, dtype=float)
-        values = w.tolist()
-        finite = all(math.isfinite(v) for v in values)
+        """Take this tick's sample: the averaged wrench [N, Nm], its force [N] and peak, the sanity verdict, the
+        contact view. The window's running sum and the average are plain floats, channel by channel the same
+        operations numpy did on the arrays (the same IEEE results)."""
+        values = np.asarray(sample.wrench_tool, dtype=float).tolist()
+        finite = all(map(math.isfinite, values))
         fx, fy, fz = values[:3]
         sane = finite and (fx * fx + fy * fy) + fz * fz < MAX_PLAUSIBLE_N * MAX_PLAUSIBLE_N and not sample.faults
         if values == self._last and bool((sample.wrench_std > 0).any()):  # list equality: np.array_equal's
@@ -118,14 +120,17 @@ class Sensing:
         sane = sane and self._same < FROZEN_TICKS
         if finite:  # a running sum over the decision window (re-summed now and then against drift)
             if len(self.window) == self.window.maxlen:
-                self._sum -= self.window[0]
-            self.window.append(w)
-            self._sum += w
+                self._sum = [a - b for a, b in zip(self._sum, self.window[0])]
+            self.window.append(values)
+            self._sum = [a + b for a, b in zip(self._sum, values)]
             self._n_added += 1
             if self._n_added % 1000 == 0:
-                self._sum = np.sum(self.window, axis=0)
-        avg = self._sum / len(self.window) if self.window else np.zeros(6)
-        force = math.sqrt(float(avg[:3] @ avg[:3]))
+                self._sum = np.sum(self.window, axis=0).tolist()  # row after row, as numpy sums axis 0
+        n = len(self.window)
+        mean = [a / n for a in self._sum] if n else [0.0] * 6
+        ax, ay, az = mean[0], mean[1], mean[2]
+        force = math.sqrt((ax * ax + ay * ay) + az * az)  # numpy's dot of three, in order
+        avg = np.array(mean)
         if force > self.peak_force_n:
             self.peak_force_n = force
         values = (sample, sample.t_s, avg, force, self.peak_force_n, sane)
