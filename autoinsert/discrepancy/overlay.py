@@ -33,6 +33,7 @@ an overlay:
 from __future__ import annotations
 
 import math
+import reprlib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
@@ -108,6 +109,18 @@ EFFECTS: dict[str, EffectSpec] = {
 
 _CHANNEL_UNIT = {"fx": "N", "fy": "N", "fz": "N", "tx": "Nm", "ty": "Nm", "tz": "Nm"}
 
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxstring, _REPR.maxother, _REPR.maxlong = 3, 60, 60, 60
+
+
+def _shown(v: Any, limit: int = 80) -> str:
+    """``repr(v)`` cut short for an error message (a long string, a deep or long list, a huge integer)."""
+    try:
+        text = _REPR.repr(v)
+    except (ValueError, RecursionError):  # an integer of more than 4300 digits has no repr
+        text = f"a {type(v).__name__} too large to print"
+    return text if len(text) <= limit else text[:limit] + "..."
+
 
 def _norm_where(eid: str, where: Any, ctx: str) -> Any:
     spec = EFFECTS[eid]
@@ -117,19 +130,20 @@ def _norm_where(eid: str, where: Any, ctx: str) -> Any:
     if eid == "joint_offset_sum" and isinstance(where, str) and where.replace(" ", "") in (PITCH_GROUP, "2,3,4"):
         return PITCH_GROUP
     if isinstance(where, bool):
-        raise OverlayError(f"{ctx}: where must be one of {_wheres_text(spec)}, got {where!r}")
+        raise OverlayError(f"{ctx}: where must be one of {_wheres_text(spec)}, got {_shown(where)}")
     if isinstance(spec.wheres[0], int):
         try:
             w = int(where)
-        except (TypeError, ValueError):
-            raise OverlayError(f"{ctx}: where must be a joint number in {_wheres_text(spec)}, got {where!r}") from None
+        except (TypeError, ValueError, OverflowError):  # OverflowError: an infinite float
+            raise OverlayError(f"{ctx}: where must be a joint number in {_wheres_text(spec)}, got "
+                               f"{_shown(where)}") from None
         if w != where and str(w) != str(where).strip():
-            raise OverlayError(f"{ctx}: where must be a joint number in {_wheres_text(spec)}, got {where!r}")
+            raise OverlayError(f"{ctx}: where must be a joint number in {_wheres_text(spec)}, got {_shown(where)}")
         where = w
     elif isinstance(where, str):
         where = where.strip().lower()
     if where not in spec.wheres:
-        raise OverlayError(f"{ctx}: where must be one of {_wheres_text(spec)} for {eid}, got {where!r}")
+        raise OverlayError(f"{ctx}: where must be one of {_wheres_text(spec)} for {eid}, got {_shown(where)}")
     return where
 
 
@@ -149,11 +163,17 @@ class Effect:
 
     def __post_init__(self) -> None:
         if self.id not in EFFECTS:
-            raise OverlayError(f"unknown effect id {self.id!r}; known: {', '.join(EFFECTS)}")
+            raise OverlayError(f"unknown effect id {_shown(self.id)}; known: {', '.join(EFFECTS)}")
         object.__setattr__(self, "where", _norm_where(self.id, self.where, f"effect {self.id}"))
-        if isinstance(self.value, bool) or not isinstance(self.value, (int, float)) or not math.isfinite(self.value):
-            raise OverlayError(f"effect {self.id} {self.where}: value must be a finite number, got {self.value!r}")
-        object.__setattr__(self, "value", float(self.value))
+        try:  # (an integer too large for a float is not finite either)
+            value = float(self.value) if isinstance(self.value, (int, float)) and not isinstance(self.value, bool) \
+                else math.nan
+        except OverflowError:
+            value = math.inf
+        if not math.isfinite(value):
+            raise OverlayError(f"effect {self.id} {self.where}: value must be a finite number, got "
+                               f"{_shown(self.value)}")
+        object.__setattr__(self, "value", value)
         if self.payload is not None and not EFFECTS[self.id].payload:
             raise OverlayError(f"effect {self.id} {self.where}: only payload effects take a payload name")
 
@@ -224,12 +244,13 @@ def overlay_from_dict(raw: Any, source: str = "<overlay>", model: NominalModel |
         raise OverlayError(f"{source}: an overlay must be a YAML mapping with a list 'effects', got {type(raw).__name__}")
     fmt = raw.get("format", OVERLAY_FORMAT)
     if fmt != OVERLAY_FORMAT:
-        raise OverlayError(f"{source}: format must be {OVERLAY_FORMAT!r}, got {fmt!r}")
+        raise OverlayError(f"{source}: format must be {OVERLAY_FORMAT!r}, got {_shown(fmt)}")
     if raw.get("version", OVERLAY_VERSION) != OVERLAY_VERSION:
-        raise OverlayError(f"{source}: overlay version {raw.get('version')!r}; this program reads version {OVERLAY_VERSION}")
+        raise OverlayError(f"{source}: overlay version {_shown(raw.get('version'))}; this program reads version "
+                           f"{OVERLAY_VERSION}")
     name = raw.get("nominal_model")
     if model is not None and name is not None and name != model.name:
-        raise OverlayError(f"{source}: overlay is for model {name!r}, but the model loaded is {model.name!r}")
+        raise OverlayError(f"{source}: overlay is for model {_shown(name)}, but the model loaded is {model.name!r}")
     effs = raw.get("effects")
     if effs is None:
         effs = []
@@ -239,20 +260,21 @@ def overlay_from_dict(raw: Any, source: str = "<overlay>", model: NominalModel |
     for i, e in enumerate(effs):
         ctx = f"{source}: effects[{i}]"
         if not isinstance(e, Mapping):
-            raise OverlayError(f"{ctx}: expected a mapping with id, where, value; got {e!r}")
+            raise OverlayError(f"{ctx}: expected a mapping with id, where, value; got {_shown(e)}")
         for k in ("id", "value"):
             if k not in e:
                 raise OverlayError(f"{ctx}: missing {k!r}")
         eid = e["id"]
         if not isinstance(eid, str) or eid not in EFFECTS:
-            raise OverlayError(f"{ctx}: unknown effect id {eid!r}; known: {', '.join(EFFECTS)}")
+            raise OverlayError(f"{ctx}: unknown effect id {_shown(eid)}; known: {', '.join(EFFECTS)}")
         if "where" not in e and eid != "payload_mass":
             raise OverlayError(f"{ctx}: missing 'where' (one of {_wheres_text(EFFECTS[eid])})")
         payload = e.get("payload")
         if payload is not None:
             payload = str(payload)
             if model is not None and payload not in model.payloads:
-                raise OverlayError(f"{ctx}: unknown payload {payload!r}; known payloads: {', '.join(sorted(model.payloads))}")
+                raise OverlayError(f"{ctx}: unknown payload {_shown(payload)}; known payloads: "
+                                   f"{', '.join(sorted(model.payloads))}")
         stderr = e.get("stderr")
         try:
             out.append(Effect(str(eid), _norm_where(str(eid), e.get("where"), ctx), e["value"], payload,

@@ -79,6 +79,8 @@ CALIBRATION_FORMAT = "autoinsert-wrist-calibration"
 CALIBRATION_VERSION = 1
 G_STANDARD = 9.81
 COMPONENTS = ("Fx", "Fy", "Fz", "Tx", "Ty", "Tz")
+#: bridge volts (each) up to which every reading must calibrate to a finite wrench (checked on construction)
+_BRIDGE_RANGE_V = 10.0
 
 
 class WristCalibrationError(ValueError):
@@ -501,7 +503,14 @@ class WristCalibration:
             raise WristCalibrationError(f"WristCalibration.matrix: singular or out of range (determinant {det:g})")
         z = np.asarray(self.zero_v, dtype=float)
         if z.shape != (6,) or not np.all(np.isfinite(z)):
-            raise WristCalibrationError(f"WristCalibration.zero_v: expected 6 finite volts, got {self.zero_v!r}")
+            raise WristCalibrationError(f"WristCalibration.zero_v: expected 6 finite volts, got {_shown(self.zero_v)}")
+        # every reading up to _BRIDGE_RANGE_V per bridge (a combination sums at most 4 bridges) gives a finite
+        # wrench: a huge zero offset (or matrix) would make even the unloaded reading overflow to inf
+        with np.errstate(over="ignore", invalid="ignore"):
+            bound = np.abs(C) @ (np.abs(z) + 4 * _BRIDGE_RANGE_V)
+        if not np.all(np.isfinite(bound)):
+            raise WristCalibrationError("WristCalibration.zero_v: out of range (with this matrix the calibrated "
+                                        f"wrench of a reading overflows; zero offsets up to {np.abs(z).max():.3g} V)")
         object.__setattr__(self, "matrix", C)
         object.__setattr__(self, "zero_v", z)
 

@@ -75,6 +75,9 @@ Truth = Callable[[], "np.ndarray | None"]
 _VEC6_KEYS = ("w", "wa", "b")
 _VEC3_KEYS = ("tp", "tr", "cmd", "cmr", "x", "xr")
 _NULLABLE = ("b", "cmd", "cmr", "tp", "tr", "x", "xr")
+#: the largest component [N, Nm] of an averaged wrench (``wa``) the reader takes: the replay squares it and
+#: divides by it to find the line of action, which must not overflow
+_WRENCH_MAX = 1e12
 _CARRIED = ("w", "wa", "f", "tp", "tr", "b", "cmd", "cmr", "ph", "fm", "ok", "c", "x", "xr", "fl", "v")
 
 
@@ -500,6 +503,15 @@ def _open_read(path: Path) -> Iterator[bytes]:
             yield from fh
 
 
+def _shown(v: Any, limit: int = 60) -> str:
+    """``repr(v)`` cut short for an error message (an integer of more than 4300 digits has none)."""
+    try:
+        text = repr(v) if not isinstance(v, str) or len(v) <= limit else repr(v[:limit])
+    except (ValueError, RecursionError):
+        text = f"a {type(v).__name__} too large to print"
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
 def _is_num(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
@@ -525,6 +537,11 @@ def _check_vec(v: Any, n: int, nullable: bool, rotation: slice | None = None) ->
 _ROTATION = {"b": slice(3, 6), "tr": slice(0, 3), "cmr": slice(0, 3), "xr": slice(0, 3)}
 
 
+def _duration_ok(d: Any) -> bool:
+    """A timeout's duration: a finite number >= 0, in milliseconds too (the BT.CPP export writes ``msec``)."""
+    return _finite(d) and d >= 0 and math.isfinite(float(d) * 1000.0)
+
+
 def _check_node(n: Any, i: int, count: int) -> str | None:
     """What is wrong with node ``i`` of a header's tree (None: nothing). Ids are in preorder: a node's parent
     comes before it and its children after it."""
@@ -542,8 +559,11 @@ def _check_node(n: Any, i: int, count: int) -> str | None:
         return f"the header's tree node {i}: children are not ids of nodes after it"
     if n.get("memory") is not None and not isinstance(n["memory"], bool):
         return f"the header's tree node {i}: memory is not true, false or null"
-    if not isinstance(n.get("params", {}), dict):
+    params = n.get("params", {})
+    if not isinstance(params, dict):
         return f"the header's tree node {i}: params are not an object"
+    if n.get("kind") == "timeout" and "duration_s" in params and not _duration_ok(params["duration_s"]):
+        return f"the header's tree node {i}: the timeout's duration_s is not a finite number of seconds >= 0"
     for key in ("reads", "writes"):
         keys = n.get(key, [])
         if not isinstance(keys, list) or not all(isinstance(k, str) for k in keys):
@@ -551,14 +571,43 @@ def _check_node(n: Any, i: int, count: int) -> str | None:
     return None
 
 
+#: the largest size or position [m] a header's drawing geometry may give (the replay adds, halves and divides them)
+_GEOMETRY_MAX_M = 1e6
+
+
+def _check_geometry(g: Any) -> str | None:
+    """What is wrong with a header's drawing geometry (None: nothing, or no geometry), as the replay reads it:
+    the boxes of the plate and the receptacle (a name, a size and a position each) and the plate's tool origin."""
+    def triple(v: Any) -> bool:
+        return isinstance(v, list) and len(v) == 3 and all(_finite(x) and abs(x) <= _GEOMETRY_MAX_M for x in v)
+
+    if g is None:
+        return None
+    if not isinstance(g, dict):
+        return "the header's geometry is not an object"
+    for part in ("plate", "receptacle"):
+        d = g.get(part)
+        if not isinstance(d, dict) or not isinstance(d.get("boxes"), list):
+            return f"the header's geometry has no {part} boxes"
+        for j, b in enumerate(d["boxes"]):
+            if not (isinstance(b, dict) and isinstance(b.get("name"), str) and triple(b.get("size"))
+                    and triple(b.get("xyz"))):
+                return (f"the header's geometry: {part} box {j} is not a name, a size and a position (3 finite "
+                        f"numbers of at most {_GEOMETRY_MAX_M:g} m each)")
+    if not triple(g["plate"].get("tool_origin_in_plate")):
+        return (f"the header's geometry: the plate's tool_origin_in_plate is not 3 finite numbers of at most "
+                f"{_GEOMETRY_MAX_M:g} m")
+    return None
+
+
 def _check_header(h: Any) -> str | None:
     if not isinstance(h, dict):
         return "the first line is not a trace header (a JSON object)"
     if h.get("format") != FORMAT:
-        return f"not an autoinsert trace (the header's format is {h.get('format')!r}, expected {FORMAT!r})"
+        return f"not an autoinsert trace (the header's format is {_shown(h.get('format'))}, expected {FORMAT!r})"
     v = h.get("version")
     if not isinstance(v, int) or v < 1:
-        return f"the header has no valid format version ({v!r})"
+        return f"the header has no valid format version ({_shown(v)})"
     if v > VERSION:
         return f"written by a newer autoinsert (trace format version {v}; this one reads up to {VERSION})"
     tree = h.get("tree")
@@ -568,28 +617,29 @@ def _check_header(h: Any) -> str | None:
         problem = _check_node(n, i, len(tree["nodes"]))
         if problem:
             return problem
-    return None
+    return _check_geometry(h.get("geometry"))
 
 
 def _check_tick(d: dict[str, Any], n_nodes: int, prev: dict[str, Any] | None) -> str | None:
     k = d.get("k")
-    if not isinstance(k, int) or isinstance(k, bool) or k < 0:
-        return f"no tick index (k = {k!r})"
+    if not isinstance(k, int) or isinstance(k, bool) or not 0 <= k < 2 ** 63:
+        return f"no tick index (k = {_shown(k)})"
     if prev is not None and k != prev["k"] + 1:
         return f"tick {k} follows tick {prev['k']} (ticks missing or out of order)"
     t = d.get("t")
     if not _finite(t):
-        return f"tick {k}: no time (t = {t!r})"
+        return f"tick {k}: no time (t = {_shown(t)})"
     if prev is not None and t < prev["t"]:
         return f"tick {k}: time goes back ({t} s after {prev['t']} s)"
     s = d.get("s", {})
     if not isinstance(s, dict):
         return f"tick {k}: statuses (s) are not an object"
     for key, val in s.items():
-        if not (key.isascii() and key.isdigit()) or int(key) >= n_nodes:
-            return f"tick {k}: status for unknown node {key!r} (the tree has {n_nodes} nodes)"
+        # (a key of thousands of digits is no node either: int() refuses more than 4300)
+        if not (key.isascii() and key.isdigit()) or len(key) > 18 or int(key) >= n_nodes:
+            return f"tick {k}: status for unknown node {_shown(key)} (the tree has {n_nodes} nodes)"
         if not isinstance(val, str) or val not in _LETTERS:
-            return f"tick {k}: node {key} has unknown status {val!r} (expected one of R, S, F, I)"
+            return f"tick {k}: node {key} has unknown status {_shown(val)} (expected one of R, S, F, I)"
     if prev is None and len(s) != n_nodes:
         return f"tick {k}: the first tick must give every node's status ({len(s)} of {n_nodes})"
     v = d.get("v")
@@ -599,6 +649,8 @@ def _check_tick(d: dict[str, Any], n_nodes: int, prev: dict[str, Any] | None) ->
         for key in keys:
             if key in d and not _check_vec(d[key], n, key in _NULLABLE, _ROTATION.get(key)):
                 return f"tick {k}: {key} is not a list of {n} finite numbers"
+    if isinstance(d.get("wa"), list) and any(x is not None and abs(x) > _WRENCH_MAX for x in d["wa"]):
+        return f"tick {k}: wa is not a wrench of at most {_WRENCH_MAX:g} N or Nm per component"
     if "f" in d and not (d["f"] is None or _finite(d["f"])):
         return f"tick {k}: f is not a number"
     if "c" in d and not (d["c"] is None or isinstance(d["c"], dict)):

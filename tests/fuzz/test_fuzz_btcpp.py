@@ -173,3 +173,39 @@ def test_defect_btcpp_error_quotes_huge_id():
         with pytest.raises(ModelError) as exc:
             load_btcpp_tree(p)
         assert_sentence(exc.value, names=str(p))
+
+
+def _one_node(node: bytes) -> bytes:
+    return b'<root BTCPP_format="4"><BehaviorTree ID="t">' + node + b"</BehaviorTree></root>"
+
+
+@pytest.mark.parametrize("xml", [
+    _one_node(b'<VerifySeated name="VerifySeated" contact_sensing="' + b"force" * 600 + b'"/>'),
+    _one_node(b'<Timeout name="Total time" msec="1' + b"0" * 5000 + b'"><AlwaysSuccess/></Timeout>'),
+    _one_node(b'<TouchRail touch="' + b"x" * 3000 + b'"/>'),
+    _one_node(b'<AlwaysSuccess ' + b"b" * 3000 + b'="1"/>'),
+], ids=["contact-sensing", "msec-5000-digits", "skill-setting", "port-name"])
+def test_defect_btcpp_error_quotes_huge_port_value(xml):
+    """A port value of thousands of characters (a contact_sensing mode, a msec of 5000 digits) was quoted whole:
+    a ModelError of 3000-5000 characters, and as long an error line from ``tree show``."""
+    with input_file(xml, "t.xml") as p:
+        with pytest.raises(ModelError) as exc:
+            load_btcpp_tree(p)
+        assert_sentence(exc.value, names=str(p))
+        assert len(str(exc.value)) < 400
+        assert_cli_error(["tree", "show", str(p)])
+
+
+@pytest.mark.parametrize("xml", [
+    _one_node(b'<Timeout msec="' + b"9" * 400 + b'"><AlwaysSuccess/></Timeout>'),
+    _one_node(b'<ReactiveSequence><ForceBelow limit_n="nan"/><AlwaysSuccess/></ReactiveSequence>'),
+    _one_node(b'<ReactiveSequence><ForceBelow limit_n="1e400"/><AlwaysSuccess/></ReactiveSequence>'),
+], ids=["msec-400-digits", "limit-nan", "limit-inf"])
+def test_defect_btcpp_number_not_finite(xml):
+    """A msec of 400 digits (an integer too large for a float) raised OverflowError when the Timeout divided it;
+    a force limit of nan or 1e400 (infinite) was accepted; now each is a ModelError naming the port."""
+    with input_file(xml, "t.xml") as p:
+        with pytest.raises(ModelError, match="port (msec|limit_n): expected") as exc:
+            load_btcpp_tree(p)
+        assert_sentence(exc.value, names=str(p))
+        assert_cli_error(["tree", "show", str(p)])

@@ -230,3 +230,22 @@ def test_defect_wrist_malformed_fit_or_noise(edit):
         with pytest.raises(WristCalibrationError) as exc:
             WristCalibration.load(p)
         assert_sentence(exc.value, names=str(p))
+
+
+@pytest.mark.parametrize("edit", [
+    lambda d: d["zero_offset_v"].__setitem__(0, 1e308),
+    lambda d: d["zero_offset_v"].__setitem__(5, -1e308),
+], ids=["zero-1e308", "zero-minus-1e308"])
+def test_defect_wrist_zero_offset_overflows(edit):
+    """A zero offset of 1e308 V passed the finite-number check, but the calibrated wrench of every reading, the
+    unloaded one too, overflowed to inf (with a numpy overflow warning); now refused, without a warning."""
+    import warnings
+
+    doc = copy.deepcopy(wrist_seed())
+    edit(doc)
+    with input_file(json.dumps(doc).encode(), "wrist.json") as p:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            with pytest.raises(WristCalibrationError, match="zero_v: out of range") as exc:
+                WristCalibration.load(p)
+        assert_sentence(exc.value, names=str(p))

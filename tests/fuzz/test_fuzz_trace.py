@@ -265,3 +265,75 @@ def test_defect_trace_node_kind_without_what_it_needs(edit):
         assert_cli_error(["trace", "export", str(p), "-o", str(p.parent / "run.btlog")])
         if "duration" in exc.value.args[0]:
             assert_cli_error(["trace", "export", str(p), "--format", "btcpp-xml", "-o", str(p.parent / "run.xml")])
+
+
+@pytest.mark.parametrize("duration", [float("inf"), 1e308, -1.0, "2"], ids=["inf", "1e308", "negative", "text"])
+def test_defect_trace_timeout_duration_not_finite(duration):
+    """A timeout node whose duration_s was Infinity (or 1e308, infinite in milliseconds) passed the reader, then
+    the Groot2 and BT.CPP XML exports raised OverflowError converting it to msec; the reader now refuses it."""
+    lines = _seed_lines()
+    node = next(n for n in lines[0]["tree"]["nodes"] if n.get("kind") == "timeout")
+    node["params"]["duration_s"] = duration
+    with input_file(_write(lines), "run.jsonl") as p:
+        with pytest.raises(TraceError, match="duration_s is not a finite number") as exc:
+            read_trace(p)
+        assert_sentence(exc.value, names=str(p))
+        assert_cli_error(["trace", "export", str(p), "-o", str(p.parent / "run.btlog")])
+        assert_cli_error(["trace", "export", str(p), "--format", "btcpp-xml", "-o", str(p.parent / "run.xml")])
+
+
+@pytest.mark.parametrize("edit", [
+    lambda g: g["plate"]["boxes"].__setitem__(1, 1.5),  # b["xyz"] of a float: TypeError
+    lambda g: g["plate"]["boxes"][0].pop("size"),  # KeyError: "autoinsert: error: 'size'"
+    lambda g: g["plate"]["boxes"][0].update(xyz=[1e308, 0.0, 0.0]),  # the replay's arithmetic could overflow
+    lambda g: g["plate"].update(tool_origin_in_plate="x"),  # ValueError: could not convert string to float
+    lambda g: g.pop("plate"),  # KeyError: "autoinsert: error: 'plate'"
+], ids=["box-a-number", "box-without-size", "box-at-1e308", "tool-origin-text", "no-plate"])
+def test_defect_trace_geometry_malformed(edit):
+    """A header whose drawing geometry had a plate box that was a number passed the reader, then ``trace view``
+    raised TypeError finding the line of action (a box without its size, a plate without boxes: KeyError, an
+    error line of one word); the reader now checks the geometry the replay reads, and says which file."""
+    lines = _seed_lines()
+    edit(lines[0]["geometry"])
+    with input_file(_write(lines), "run.jsonl") as p:
+        with pytest.raises(TraceError, match="the header's geometry") as exc:
+            read_trace(p)
+        assert_sentence(exc.value, names=str(p))
+        assert_cli_error(["trace", "view", str(p), "-o", str(p.parent / "run.html")])
+
+
+def test_defect_trace_huge_averaged_wrench():
+    """An averaged wrench of 1e308 N made ``trace view`` print a numpy overflow warning (squaring the force) on
+    stderr; the reader now refuses the tick."""
+    lines = _seed_lines()
+    lines[1]["wa"] = [1e308, 0.0, 0.0, 0.0, 0.0, 0.0]
+    with input_file(_write(lines), "run.jsonl") as p:
+        trace = read_trace(p)
+        assert trace.error is not None and "wa is not a wrench of at most" in trace.error.message
+        code, _, err = assert_cli_error(["trace", "view", str(p), "-o", str(p.parent / "run.html")], allowed=(1,))
+        assert code == 1 and "RuntimeWarning" not in err
+
+
+def test_defect_trace_status_key_of_5000_digits():
+    """A status for node '000...0' (5000 digits) raised ValueError (Python's limit on int conversion) out of
+    read_trace; it is now a status for an unknown node."""
+    lines = _seed_lines()
+    lines[1]["s"]["0" * 5000] = "R"
+    with input_file(_write(lines), "run.jsonl") as p:
+        trace = read_trace(p)
+        assert trace.error is not None and "status for unknown node" in trace.error.message
+        assert len(trace.error.message) < 400
+
+
+@pytest.mark.parametrize("key", ["format", "version"])
+def test_defect_trace_error_quotes_huge_header_value(key):
+    """A header whose format or version was a text of 5000 characters was quoted whole: a TraceError (and a
+    ``trace check`` error line) of 5000 characters."""
+    lines = _seed_lines()
+    lines[0][key] = "v" * 5000
+    with input_file(_write(lines), "run.jsonl") as p:
+        with pytest.raises(TraceError) as exc:
+            read_trace(p)
+        assert_sentence(exc.value, names=str(p))
+        assert len(str(exc.value)) < 400
+        assert_cli_error(["trace", "check", str(p), "--json"])

@@ -248,3 +248,43 @@ def test_defect_tree_config_keys_of_mixed_types():
             load_params(p)
         assert_sentence(exc.value, names=str(p))
         assert_cli_error(["tree", "show", "exploratory", "--config", str(p)])
+
+
+def _overlay_with(edit) -> bytes:
+    doc = yaml.safe_load(OVERLAY_TEXT)
+    edit(doc)
+    return yaml.safe_dump(doc, allow_unicode=True).encode()
+
+
+@pytest.mark.parametrize("edit", [
+    lambda d: d["effects"][0].update(where=float("inf")),  # int(inf): OverflowError
+    lambda d: d["effects"][0].update(where=float("-inf")),
+    lambda d: d["effects"][3].update(value=10 ** 400),  # math.isfinite(10**400): OverflowError
+    lambda d: d["effects"][3].update(value=-(10 ** 400)),
+], ids=["where-inf", "where-minus-inf", "value-400-digits", "value-minus-400-digits"])
+def test_defect_overlay_number_too_large(edit):
+    """A joint number that was .inf, or a value of 400 digits (too large for a float), raised OverflowError out of
+    load_overlay and ``discrepancy --model``; now OverlayError naming the file and the value."""
+    with input_file(_overlay_with(edit), "o.yaml") as p:
+        with pytest.raises(OverlayError, match="effects\\[[03]\\]: .*(where|value) must be") as exc:
+            load_overlay(p, default_model())
+        assert_sentence(exc.value, names=str(p))
+        check_cli_overlay(p.read_bytes())
+
+
+@pytest.mark.parametrize("edit", [
+    lambda d: d["effects"][0].update(id="x" * 5000),
+    lambda d: d["effects"][0].update(where="y" * 5000),
+    lambda d: d["effects"][3].update(value=[["z" * 100] * 50] * 50),
+    lambda d: d["effects"][6].update(payload="p" * 5000),
+    lambda d: d.update(format="f" * 5000),
+    lambda d: d["effects"].insert(0, "e" * 5000),
+], ids=["id", "where", "value", "payload", "format", "effect"])
+def test_defect_overlay_error_quotes_huge_value(edit):
+    """A refused value of thousands of characters (an effect id, a where, a payload name) was quoted whole: an
+    OverlayError of 5000 characters and more."""
+    with input_file(_overlay_with(edit), "o.yaml") as p:
+        with pytest.raises(OverlayError) as exc:
+            load_overlay(p, default_model())
+        assert_sentence(exc.value, names=str(p))
+        assert len(str(exc.value)) < 400
