@@ -93,6 +93,9 @@ def _emulator_trial(index: int, seed: int) -> dict:
                                  gec=default_gec(), fault=fault) as world:
             out = run_insertion("exploratory", world.arm, rec, world.judge, params)
         probe = server.emulator.testbed.probe
+        t_end = time.perf_counter() + 2.0  # the server notes the cut when it sees the controller go (a thread)
+        while out.faults and probe.stopped_tick is None and time.perf_counter() < t_end:
+            time.sleep(0.01)
         # detected: the controller saw a fault (the tick the world's supply was cut after it); a cut without
         # one is the end of the run
         off = probe.stopped_tick if out.faults else None
