@@ -104,18 +104,21 @@ class ChannelMonitor:
         self.limits = limits or MonitorLimits()
         self._full = None if full_scale is None else np.abs(np.asarray(full_scale, dtype=float))
         self._prev: np.ndarray | None = None
-        self._changing: np.ndarray | None = None  # per channel: ticks in a row it changed (its noise shows)
-        self._live: np.ndarray | None = None  # per channel: it had been changing every tick before this repeat
-        self._stuck: np.ndarray | None = None  # per channel: repeated in a row
-        self._railed: np.ndarray | None = None  # per channel: ticks in a row at full scale
-        self._repeats: np.ndarray | None = None  # per channel: repeats in the runs that ended (a converter's
-        self._changes: np.ndarray | None = None  # quantization makes a channel with little noise repeat often)
+        self._start(0)
+
+    def _start(self, n: int) -> None:
+        """Per-channel state for ``n`` channels (set again at the first reading, which gives ``n``)."""
+        self._run = np.zeros(n, dtype=int)  # ticks in a row it repeated (the run going on)
+        self._changing = np.zeros(n, dtype=int)  # ticks in a row it changed (its noise shows)
+        self._live = np.zeros(n, dtype=bool)  # it had been changing every tick before the run going on
+        self._railed = np.zeros(n, dtype=int)  # ticks in a row at full scale
+        self._repeats = np.zeros(n)  # repeats in the runs that ended (a converter's quantization makes a
+        self._changes = np.zeros(n)  # channel with little noise repeat often): its repeat rate
 
     def _run_needed(self) -> tuple[np.ndarray, int]:
         """Per channel, the repeats in a row that are a fault, and the same for the whole reading: at least the
         limits, and as many as make the run as unlikely as one in 1e9 (1e12 for the whole reading) at the
         repeat rate each channel has shown: a run checks some 1e5 channel-ticks."""
-        assert self._repeats is not None and self._changes is not None
         lim = self.limits
         p = (self._repeats + 0.1) / (self._repeats + self._changes + 1.0)  # a float channel: ~0; quantized: ~0.05
         each = np.maximum(lim.stuck_ticks, np.ceil(math.log(1e-9) / np.log(np.minimum(p, 0.999)))).astype(int)
@@ -130,35 +133,27 @@ class ChannelMonitor:
         """The faults this reading shows."""
         v = np.asarray(values, dtype=float)
         lim = self.limits
+        if self._prev is None:
+            self._start(v.size)
         same = repeated(self._prev, v)
-        if self._changing is None or self._live is None or self._stuck is None:
-            self._changing = np.zeros(v.shape, dtype=int)
-            self._live = np.zeros(v.shape, dtype=bool)
-            self._stuck = np.zeros(v.shape, dtype=int)
-            self._repeats = np.zeros(v.shape)
-            self._changes = np.zeros(v.shape)
-            self._run = np.zeros(v.shape, dtype=int)
-            self._all_run = 0
-        assert self._repeats is not None and self._changes is not None
         self._repeats = self._repeats + np.where(~same, self._run, 0)  # a run of repeats ended
         self._changes = self._changes + ~same
         self._run = np.where(same, self._run + 1, 0)
-        self._all_run = self._all_run + 1 if same.all() else 0  # every channel repeated: no new reading
         # a channel is live once it has changed LIVE_TICKS ticks in a row: it carries noise, so a repeat of it
         # is a fault (a scripted or noise-free source repeats by design and is never live)
         self._live = np.where(same, self._live, self._changing + 1 >= LIVE_TICKS)
         self._changing = np.where(same, 0, self._changing + 1)
-        self._stuck = np.where(same & self._live, self._stuck + 1, 0)
         self._prev = v.copy()
         out = []
         each, whole = self._run_needed()
-        if self._all_run >= whole:
+        stuck = np.where(self._live, self._run, 0)
+        if int(self._run.min()) >= whole:  # every channel repeated that long: no new reading
             out.append(f"{self.name}_frozen")
-        elif (self._stuck >= each).any():
-            out.append(f"{self.name}_stuck ch{int(np.argmax(self._stuck >= each)) + 1}")
+        elif (stuck >= each).any():
+            out.append(f"{self.name}_stuck ch{int(np.argmax(stuck >= each)) + 1}")
         if self._full is not None:
             at_rail = np.abs(v) >= lim.saturation_fraction * self._full
-            self._railed = np.where(at_rail, (self._railed if self._railed is not None else 0) + 1, 0)
+            self._railed = np.where(at_rail, self._railed + 1, 0)
             over = np.flatnonzero(self._railed >= lim.saturation_ticks)
             if over.size:
                 out.append(f"{self.name}_saturated ch{int(over[0]) + 1}")
