@@ -50,7 +50,6 @@ class FaultKind:
     name: str
     description: str
     backends: tuple[str, ...]
-    hardware: bool = True  # the monitors are to detect it (a hardware failure, not a wrong model)
 
 
 _ALL = ("kinematic", "pybullet", "vme")
