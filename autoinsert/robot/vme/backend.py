@@ -211,6 +211,7 @@ class VmeRobot(LifecycleMachine):
         self._cmd = np.zeros(6)
         self._last_write_t = -math.inf
         self._last_write_nonzero = False
+        self._prev_write_nonzero = False  # the write before the last: in effect until the last one landed
         self._t_read_done: float | None = None
         self._io_write_s = 0.0
         self._prev_hb: int | None = None
@@ -257,7 +258,7 @@ class VmeRobot(LifecycleMachine):
         self._seq_same = np.zeros(self.config.pmac.axes, dtype=int)
         self._hb_same = 0
         self._loop_armed = False
-        self._last_write_nonzero = False
+        self._last_write_nonzero = self._prev_write_nonzero = False
         self._frozen.armed = False
         self._t_read_done = None
 
@@ -297,10 +298,16 @@ class VmeRobot(LifecycleMachine):
         if solenoid is not None:
             self._solenoid = bool(solenoid)
 
+    def _valves_open_at(self, t_s: float) -> bool:
+        """Whether a non-zero valve command was in effect at monotonic time ``t_s``: the last write if it landed
+        by then, else the one before it (an overrun whose write came after the next release still left the
+        valves open on the stale command)."""
+        return self._last_write_nonzero if self._last_write_t <= t_s else self._prev_write_nonzero
+
     def _safe_outputs(self) -> None:
         """Zero DACs, solenoid off; best effort (a dead link cannot be written: the PMAC watchdog covers it)."""
         self._solenoid = False
-        self._last_write_nonzero = False
+        self._last_write_nonzero = self._prev_write_nonzero = False
         try:
             ops = [Op(WRITE, AddressSpace.A16, self.config.adc.dout_addr, 0)]  # hydraulics first: it does not need the PLCs
             ops += self.dpram.dac_ops([0.0] * self.config.pmac.axes, self._watchdog % 0xFFFF + 1)
@@ -338,7 +345,7 @@ class VmeRobot(LifecycleMachine):
             self.counter.discard_tick()  # set-up transfers before the first tick
         self._tick += 1
         if timing is not None and timing.missed and active:
-            hazard = self._last_write_nonzero and self._last_write_t <= timing.release_s
+            hazard = self._valves_open_at(timing.release_s)
             if hazard and self.config.fault_on_deadline_miss:
                 self._fault(FAULT_DEADLINE, f"tick {self._tick} started {timing.late_s * 1e3:.1f} ms after its "
                             f"release (limit {self.loop.late_limit_s * 1e3:.1f} ms) with the valves open")  # type: ignore[union-attr]
@@ -455,6 +462,7 @@ class VmeRobot(LifecycleMachine):
             self._fault(FAULT_LINK, str(exc))
             return
         self._cmd = volts
+        self._prev_write_nonzero = self._last_write_nonzero
         self._last_write_t = time.monotonic()
         self._last_write_nonzero = any(dac_word(v) for v in volts)
         self._io_write_s = time.perf_counter() - t0

@@ -339,6 +339,25 @@ def test_missed_deadline_with_open_valves_fails_safe():
             robot.shutdown()
 
 
+def test_overrun_whose_write_lands_after_the_next_release_fails_safe():
+    """The tick's computation overruns: its write lands after the next release, so the stale command that was in
+    effect then (the one before, valves open) ran through the missed deadline: a fault, not a benign miss."""
+    with _emulator() as srv:
+        robot = open_robot(srv.url)  # the real-time loop, 10 ms
+        robot.configure()
+        robot.activate()
+        try:
+            robot.read()
+            robot.write(ValveCommand((0.3,) * 6))
+            assert not robot.read().faults
+            time.sleep(0.025)  # the controller's computation overruns by one and a half periods
+            robot.write(ValveCommand((0.3,) * 6))
+            s = robot.read()
+            _assert_failed_safe(srv, robot, s, "deadline_miss")
+        finally:
+            robot.shutdown()
+
+
 def test_configure_recovers_from_a_fault(rig):
     srv, robot = rig
     srv.emulator.faults.adc_hang = True
