@@ -204,6 +204,12 @@ register(BackendSpec(
     variants={"pybullet16": {"resolver_bits": 16}},
 ))
 register(BackendSpec(
+    name="emulator",
+    description="the VME link to a register-level emulator of its own, the pybullet testbed behind it "
+                "(campaigns through the link: trials --robot vme)",
+    entry_points={"world": "sims.emulated_world:open_world"},
+))
+register(BackendSpec(
     name="vme",
     description="the Titan II over its VME link (PMAC DPRAM, Data Translation ADC), or the link's emulator",
     entry_points={"world": "autoinsert.robot.vme.world:open_world"},

@@ -74,9 +74,16 @@ KINDS: dict[str, FaultKind] = {k.name: k for k in (
 TICK_RANGE = {"kinematic": (50, 1000), "pybullet": (100, 8000), "vme": (100, 3000)}
 
 
+def _fault_base(backend: str) -> str:
+    """The backend whose faults ``backend`` takes: a variant's base; the ``emulator`` backend is the VME link's."""
+    if backend.startswith("pybullet"):
+        return "pybullet"
+    return "vme" if backend == "emulator" else backend
+
+
 def kinds_for(backend: str) -> tuple[str, ...]:
     """The fault kinds backend ``backend`` (a backend or variant name's base) can take."""
-    base = "pybullet" if backend.startswith("pybullet") else backend
+    base = _fault_base(backend)
     return tuple(k.name for k in KINDS.values() if base in k.backends)
 
 
@@ -166,7 +173,7 @@ def draw_fault(kinds: tuple[str, ...], backend: str, seed: int, index: int | Non
     rng = np.random.default_rng([seed, 0xFA017])
     drawn = str(rng.choice(list(kinds)))
     kind = drawn if index is None else kinds[index % len(kinds)]
-    base = "pybullet" if backend.startswith("pybullet") else backend
+    base = _fault_base(backend)
     lo, hi = TICK_RANGE[base]
     tick = int(rng.integers(lo, hi + 1))
     return FaultSpec(kind, tick, tuple(sorted(_params(kind, rng, base).items())))
@@ -185,14 +192,22 @@ PUSHING_N = 100.0
 class FaultTruth(Protocol):
     """What a simulator's injector knows after the injection (``sims.faults.FaultProbe``)."""
 
-    injected_tick: int | None
-    force_n: list[float]
+    @property
+    def injected_tick(self) -> int | None: ...
+
+    @property
+    def force_n(self) -> list[float]: ...
 
     def motion_after_m(self, tick: int) -> float: ...
 
     def speeds_after_m_s(self, tick: int, period_s: float) -> list[float]: ...
 
     def final(self) -> tuple[float, bool] | None: ...
+
+    def detection_tick(self, faults: tuple[str, ...], arm_tick: int | None) -> int | None:
+        """The tick, on this truth's clock, at which the controller's detection (``faults``, seen at the arm's
+        ``arm_tick``) took effect; None if it saw none."""
+        ...
 
 
 def _peak_mean(values: list[float], window: int) -> float:

@@ -26,6 +26,7 @@ from .fixture import ReceptacleGeometry, SeatCheck
 from .robot.arm import CartesianArm
 from .robot.monitored_arm import MonitoredArm
 from .skills.context import KEYS, NAMESPACE, InsertionParams
+from .trees.guards import BACKING_OFF
 from .trees.registry import build_tree
 from .trees.sensing import Sensing
 from .trials.spec import FAILURE_MODES
@@ -101,12 +102,12 @@ def run_insertion(
     last = sample.tool_pose[:3, 3].copy()
     ticks = 0
     phase_slot = f"{NAMESPACE}/{KEYS.PHASE}"
-    backed_off = False
+    backed_off, backing_off = False, f": {BACKING_OFF}"  # the tree's BackOff phase, whatever its name
     while True:
         root.tick_once()
         for obs in observers:
             obs(root, sensing, ticks)
-        backed_off = backed_off or py_trees.blackboard.Blackboard.storage.get(phase_slot) == "backing off"
+        backed_off = backed_off or str(py_trees.blackboard.Blackboard.storage.get(phase_slot)).endswith(backing_off)
         if root.status is not Status.RUNNING or sample.t_s > limit_s or arm.faults:
             break
         sample = arm.tick()
@@ -189,7 +190,7 @@ def simulate(tree: str, sim: str, receptacle: ReceptacleGeometry, params: Insert
         out = run_insertion(tree, world.arm, receptacle, world.judge, params, observers=observers)
         if fault is None or world.probe is None:
             return out
-        record = judge_fault(fault, world.probe, detected_tick=out.fault_tick,
+        record = judge_fault(fault, world.probe, detected_tick=world.probe.detection_tick(out.faults, out.fault_tick),
                              detected_by=out.faults[0] if out.faults else "", success=out.success,
                              failure_mode=out.failure_mode, backed_off=out.backed_off,
                              force_limit_n=params.force_limit_n, window=params.average_window,

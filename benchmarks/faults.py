@@ -4,13 +4,14 @@ VME emulator, with the fault table of each (autoinsert.faults, autoinsert.trials
 - kinematic and pybullet: ``autoinsert trials exploratory --sim SIM --faults all --n N`` into a fresh store,
   its JSON summary's fault table printed; the kinematic campaign is also SIGKILLed once mid-run and resumed,
   and the store checked: every trial once, each with its fault record;
-- emulator: ``--emulator N`` insertions through the link (the same SensedArm, tree and monitors as the
-  hardware run), the emulator injecting each trial's fault drawn from its seed (every kind, the link's
-  too), lock-step. Kinds whose effect is time (``link_loss``, ``late_reply``, ``overrun``) run with the
-  real-time loop pacing the controller (a link timeout of 40 ms, four periods): a late reply makes it miss
-  its deadline; the lock-step world waits for the link meanwhile (a real one would run on until the PMAC
-  watchdog, 100 ms). The others run as fast as the emulator steps. A trial is detected when the controller
-  reports a fault, at the world's tick its supply was first cut after the injection.
+- emulator: ``autoinsert trials exploratory --robot vme --faults all --n N --workers 1``: insertions through
+  the link (the same SensedArm, tree and monitors as the hardware run), each to an emulator of its own that
+  injects the trial's fault (every kind, the link's too; ``sims.emulated_world``). Lock-step, except the
+  kinds whose effect is time (``link_loss``, ``late_reply``, ``overrun``), which run with the real-time loop
+  pacing the controller (a link timeout of 40 ms, four periods): a late reply makes it miss its deadline; the
+  lock-step world waits for the link meanwhile (a real one would run on until the PMAC watchdog, 100 ms).
+  A trial is detected when the controller reports a fault, at the world's tick its supply was first cut
+  after the injection.
 
     python benchmarks/faults.py [--kinematic 1000] [--pybullet 100] [--emulator 50] [--workers 2] [--json]
 """
@@ -43,8 +44,9 @@ def _stored(store: Path) -> int:
 
 def _campaign(sim: str, n: int, workers: int, store: Path, kill_at: int | None = None) -> dict:
     """The fault-injected campaign's JSON summary (SIGKILLed once ``kill_at`` trials are stored, then resumed,
-    if set)."""
-    argv = CLI + ["trials", "exploratory", "--sim", sim, "--faults", "all", "--n", str(n), "--workers",
+    if set). ``sim`` "emulator": ``--robot vme``, every trial through the link to an emulator of its own."""
+    where = ["--robot", "vme"] if sim == "emulator" else ["--sim", sim]
+    argv = CLI + ["trials", "exploratory", *where, "--faults", "all", "--n", str(n), "--workers",
                   str(workers), "--store", str(store), "--no-progress", "--json"]
     killed = None
     if kill_at is not None:
@@ -69,45 +71,6 @@ def _campaign(sim: str, n: int, workers: int, store: Path, kill_at: int | None =
     return s
 
 
-def _emulator_trial(index: int, seed: int) -> dict:
-    """One insertion through the emulator with the trial's fault; its record (autoinsert.faults.judge_fault)."""
-    from autoinsert import backends
-    from autoinsert.faults import draw_fault, judge_fault, kinds_for
-    from autoinsert.fixture import ReceptacleGeometry
-    from autoinsert.runner import run_insertion
-    from autoinsert.trials.campaign import DEFAULT_MISALIGN
-    from autoinsert.trials.seeds import misalign_rng, trial_seed
-    from autoinsert.trials.spec import Misalignment, parse_misalign
-    from sims.testbed_arm import default_gec, default_wrist_calibration
-    from sims.vme_emulator import EmulatorConfig, running_emulator
-
-    s = trial_seed(seed, index)
-    fault = draw_fault(kinds_for("vme"), "vme", s, index)
-    mis = Misalignment(parse_misalign(DEFAULT_MISALIGN)).draw(misalign_rng(seed, index))
-    rec = ReceptacleGeometry(clearance_m=0.001, misalign=mis)
-    timed = fault.kind in ("link_loss", "late_reply", "overrun")
-    params = backends.tree_params("pybullet")
-    with running_emulator(EmulatorConfig()) as server:  # lock-step: this machine's load makes real time miss
-        link = server.url + ("?timeout_ms=40&fifo=0" if timed else "?rt=0")
-        with backends.open_world("vme", rec, seed=s, link=link, wrist=default_wrist_calibration(),
-                                 gec=default_gec(), fault=fault) as world:
-            out = run_insertion("exploratory", world.arm, rec, world.judge, params)
-        probe = server.emulator.testbed.probe
-        t_end = time.perf_counter() + 2.0  # the server notes the cut when it sees the controller go (a thread)
-        while out.faults and probe.stopped_tick is None and time.perf_counter() < t_end:
-            time.sleep(0.01)
-        # detected: the controller saw a fault (the tick the world's supply was cut after it); a cut without
-        # one is the end of the run
-        off = probe.stopped_tick if out.faults else None
-        rec_ = judge_fault(fault, probe, detected_tick=off, detected_by=out.faults[0] if out.faults else "",
-                           success=out.success,
-                           failure_mode=out.failure_mode, backed_off=out.backed_off,
-                           force_limit_n=params.force_limit_n, window=params.average_window, period_s=0.01)
-    if rec_["injected_tick"] is None:  # the run ended before the fault's tick: say how
-        rec_["run_ended"] = f"{out.failure_mode} at tick {out.ticks}" + (f" ({out.faults[0]})" if out.faults else "")
-    return rec_
-
-
 def _print_table(title: str, table: dict) -> None:
     print(title)
     for kind, f in table.items():
@@ -129,7 +92,6 @@ def main() -> None:
     ap.add_argument("--kill-at", type=int, default=400, help="SIGKILL the kinematic campaign once it has stored this many")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
-    from autoinsert.trials.fault_table import fault_table
 
     d = Path(tempfile.mkdtemp(prefix="autoinsert-faults-"))
     report: dict = {}
@@ -142,18 +104,13 @@ def main() -> None:
             _print_table(f"{sim}: {s['n']} trials, {s['successes']} seated, failures {s['failure_modes']}, "
                          f"{s['wall_s']:.0f} s wall" + (f"; SIGKILL: {s['sigkill']}" if "sigkill" in s else ""),
                          s["faults"])
-    if a.emulator:
+    if a.emulator:  # one trial at a time: the timed kinds run on the real-time loop, which a loaded core makes late
         t0 = time.perf_counter()
-        records = []
-        for i in range(a.emulator):
-            r = _emulator_trial(i, a.seed)
-            records.append(r)
-            print(f"  emulator trial {i}: {r['kind']} {r['params']} injected {r['injected_tick']} detected "
-                  f"{r['detected_tick']} by {r['detected_by']!r}: {r['ending']}, unsafe {r['unsafe']}"
-                  + (f"; the run ended first: {r['run_ended']}" if "run_ended" in r else ""), flush=True)
-        report["emulator"] = {"faults": fault_table(records), "wall_s": time.perf_counter() - t0}
-        _print_table(f"emulator: {a.emulator} trials, {report['emulator']['wall_s']:.0f} s wall",
-                     report["emulator"]["faults"])
+        s = _campaign("emulator", a.emulator, 1, d / "emulator.db")
+        s["wall_s"] = time.perf_counter() - t0
+        report["emulator"] = s
+        _print_table(f"emulator (--robot vme): {s['n']} trials, {s['successes']} seated, failures "
+                     f"{s['failure_modes']}, {s['wall_s']:.0f} s wall", s["faults"])
     if a.json:
         print(json.dumps(report))
 

@@ -62,6 +62,10 @@ class FaultProbe:
         """The last recorded true force and hydraulics state (None: nothing recorded)."""
         return (self.force_n[-1], self.hydraulics_on[-1]) if self.ticks else None
 
+    def detection_tick(self, faults: tuple[str, ...], arm_tick: int | None) -> int | None:
+        """The arm's own tick: it counts on this clock (the simulator is under the robot interface)."""
+        return arm_tick
+
 
 class FaultyRobot:
     """A robot interface (the pybullet testbed) with one fault injected from ``spec.tick`` on.

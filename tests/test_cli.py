@@ -59,16 +59,16 @@ def test_a_misalignment_the_arm_cannot_start_over_is_bad_input(capsys):
     assert "--misalign DX = -130 mm: the arm cannot start that far off" in err
 
 
-def test_the_registry_lists_three_backends(capsys):
+def test_the_registry_lists_four_backends(capsys):
     assert main(["backends", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
-    assert [r["name"] for r in rows] == ["kinematic", "pybullet", "vme"]
-    assert [r["simulated"] for r in rows] == [True, True, False]
+    assert [r["name"] for r in rows] == ["kinematic", "pybullet", "emulator", "vme"]
+    assert [r["simulated"] for r in rows] == [True, True, True, False]
     assert rows[1]["variants"] == {"pybullet16": {"resolver_bits": 16}}
     with pytest.raises(SystemExit) as exc:
         main(["run", "exploratory", "--sim", "mujoco"])
     assert exc.value.code == 2
-    assert "invalid choice: 'mujoco' (choose from 'kinematic', 'pybullet', 'pybullet16')" in capsys.readouterr().err
+    assert "invalid choice: 'mujoco' (choose from 'kinematic', 'pybullet', 'pybullet16', 'emulator')" in capsys.readouterr().err
 
 
 def test_no_module_of_the_package_imports_the_simulators():

@@ -13,6 +13,7 @@ def test_each_backend_takes_the_kinds_it_has_the_parts_for():
     assert set(kinds_for("pybullet")) == set(KINDS) - {"link_loss", "late_reply"}
     assert kinds_for("pybullet16") == kinds_for("pybullet")
     assert set(kinds_for("vme")) == set(KINDS)
+    assert kinds_for("emulator") == kinds_for("vme")  # the link to an emulator takes the link's faults
 
 
 def test_parse_faults_all_and_names():

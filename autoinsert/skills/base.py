@@ -352,15 +352,21 @@ class ArmSkill(py_trees.behaviour.Behaviour):
         self._stop_motion(new_status)
 
     def _stop_motion(self, new_status: Status) -> None:
-        """Hold the arm when the behaviour failed or was stopped (INVALID).
-
-        INVALID also comes when a parent only resets a finished behaviour: the
-        tree's selector does so to the failed placement on the tick after it
-        started backing off, and the hold then ends the back-off's lift. The
-        trials' outcomes have always included that hold, so it stays.
-        """
-        if new_status in (Status.INVALID, Status.FAILURE) and self.arm is not None:
+        """Hold the arm when the behaviour failed or was interrupted while it ran (:meth:`stopped_running`)."""
+        if self.stopped_running(new_status) and self.arm is not None:
             self.arm.hold()
+
+    def stopped_running(self, new_status: Status) -> bool:
+        """Whether this ``terminate(new_status)`` ends the behaviour's own run by failure or interruption.
+
+        Not when a parent only resets a behaviour that had already finished (INVALID after SUCCESS or
+        FAILURE): the tree's selector does so to the failed placement on the tick after the back-off started,
+        and holding then would cancel the back-off's lift and leave the plate pushing where it failed.
+        py_trees sets ``status`` after ``terminate``, so it still says how the behaviour was.
+        """
+        if new_status is Status.FAILURE:
+            return True
+        return new_status is Status.INVALID and self.status is Status.RUNNING
 
 
 class MotionAndForce(ArmSkill):

@@ -218,7 +218,7 @@ class _SeatCompliant(ArmSkill):
 
     def terminate(self, new_status: Status) -> None:
         """Called by py_trees when the skill stops running: failed or interrupted, the arm goes stiff and holds."""
-        if self.arm is not None and new_status in (Status.INVALID, Status.FAILURE):
+        if self.arm is not None and self.stopped_running(new_status):
             self.arm.comply(None)
         super().terminate(new_status)
 

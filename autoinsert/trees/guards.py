@@ -22,7 +22,7 @@ from ..skills.base import ArmSkill
 from ..skills.context import KEYS, NAMESPACE
 from .ticking import decorator_tick
 
-__all__ = ["SimTimeout", "EternalGuard", "Retry", "force_guard", "sensor_guard", "workspace_guard", "BackOff"]
+__all__ = ["SimTimeout", "EternalGuard", "Retry", "force_guard", "sensor_guard", "workspace_guard", "BackOff", "BACKING_OFF"]
 
 
 def _key(k: str) -> str:
@@ -148,6 +148,10 @@ def workspace_guard(child: py_trees.behaviour.Behaviour) -> py_trees.decorators.
     )
 
 
+#: The phase :class:`BackOff` reports (as ``"<its name>: backing off"``): the runner tells a backed-off run by it.
+BACKING_OFF = "backing off"
+
+
 class BackOff(ArmSkill):
     """Lift the plate straight up by ``lift_m`` (believed vertical), then report the failure."""
 
@@ -168,7 +172,7 @@ class BackOff(ArmSkill):
         P[:3, 3] += np.array([0.0, 0.0, self.lift_m])
         self.target = P
         self.ticks = 0
-        self.phase("backing off")
+        self.phase(BACKING_OFF)
         try:
             self.command_plate(P)
         except ValueError:

@@ -30,7 +30,10 @@ def add_trials(subparsers: Any) -> argparse.ArgumentParser:
                     "finishes; rerunning the same command resumes (stored trials are skipped).")
     p.add_argument("tree", help="tree name, e.g. exploratory, or a BehaviorTree.CPP v4 XML file (Groot2)")
     p.add_argument("--n", type=count, default=1000, help="trials per sweep point (default 1000)")
-    p.add_argument("--sim", choices=SIMS, default="kinematic", help="simulator backend (default kinematic)")
+    p.add_argument("--sim", choices=SIMS, default=None, help="simulator backend (default kinematic)")
+    p.add_argument("--robot", choices=("sim", "vme"), default="sim",
+                   help="vme: every trial through the VME link, to an emulator of its own (the 'emulator' "
+                        "backend; a campaign never runs on the real arm)")
     p.add_argument("--clearance-mm", default="1", metavar="MM[,MM...]",
                    help="receptacle clearance per axis [mm]; a comma list sweeps (default 1)")
     p.add_argument("--misalign", default=DEFAULT_MISALIGN, metavar="SPEC",
@@ -112,6 +115,17 @@ def _tree_config(text: str) -> str:
         raise ValueError(f"--config: {text!r} holds values JSON cannot store ({exc})") from None
 
 
+def _campaign_backend(robot: str, sim: str | None) -> str:
+    """The backend a campaign runs on: ``--sim`` (kinematic by default), or with ``--robot vme`` the link to an
+    emulator of each trial's own."""
+    if robot == "vme":
+        if sim not in (None, "emulator"):
+            raise ValueError(f"--robot vme runs every trial through the VME link to an emulator of its own; "
+                             f"leave out --sim {sim}")
+        return "emulator"
+    return sim or "kinematic"
+
+
 def _config_from_args(args: argparse.Namespace):  # -> CampaignConfig
     from .campaign import CampaignConfig
     from .spec import Misalignment, parse_clearances, parse_sweep
@@ -120,7 +134,7 @@ def _config_from_args(args: argparse.Namespace):  # -> CampaignConfig
         raise ValueError(f"--n: expected at least 1 trial, got {args.n}")
     return CampaignConfig(
         tree=args.tree,
-        sim=args.sim,
+        sim=_campaign_backend(args.robot, args.sim),
         n=args.n,
         clearances_m=parse_clearances(args.clearance_mm),
         misalignment=Misalignment.parse(args.misalign, args.dist),

@@ -33,6 +33,27 @@ def test_force_above_the_limit_backs_off_and_fails_force_limit(tree):
     assert out.ticks < 200  # it stopped at once, not after a timeout
 
 
+def test_defect_backoff_lift_cancelled_by_the_reset_of_the_failed_skill():
+    """A skill that fails by itself (the direct tree's plate hung on a rail) used to hold the arm again when the
+    tree's selector reset it on the next tick, cancelling the back-off's lift and leaving the plate pushing where
+    it failed: the lift now runs to its end, 20 mm straight up."""
+    from autoinsert import backends
+
+    rec = ReceptacleGeometry(misalign=(0.004, -0.003, 0.002, 0.005, -0.0035, 0.014))
+    phases: list[tuple[str | None, np.ndarray]] = []
+    with backends.open_world("kinematic", rec, seed=1) as world:
+        def watch(root, sensing, tick):
+            phase = py_trees.blackboard.Blackboard.storage.get(f"{NAMESPACE}/{KEYS.PHASE}")
+            phases.append((phase, world.arm.tool_pose()))
+        out = run_insertion("direct", world.arm, rec, world.judge, backends.tree_params("kinematic"),
+                            observers=(watch,))
+        end = world.arm.tool_pose()
+    assert out.failure_mode == "hung" and out.backed_off
+    started = next(pose for phase, pose in phases if phase == "BackOff: backing off")
+    np.testing.assert_allclose(end[:3, 3] - started[:3, 3], rec.nominal().pose_in_base()[:3, :3] @ [0, 0, 0.02],
+                               atol=2e-4)
+
+
 def test_frozen_wrist_readings_fail_the_tree_as_a_fault():
     rec = ReceptacleGeometry()
     arm = StaticArm(hover_pose(rec.nominal()), lambda k: np.array([1.0, 2.0, 3.0, 0.1, 0.1, 0.1]))  # never changes

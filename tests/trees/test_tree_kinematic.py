@@ -35,7 +35,7 @@ def test_direct_baseline_ends_with_a_named_outcome():
     # seeded: the one-shot correction lands the plate on a rail's edge (the thesis' first algorithm's failure)
     assert not out.success and out.failure_mode == "hung" and out.tree_status == "FAILURE"
     assert out.detail.startswith("tree failed (hung); truth: a corner is")
-    assert out.ticks == 1010 and out.peak_force_n < out.force_limit_n
+    assert out.ticks == 1049 and out.peak_force_n < out.force_limit_n  # 39 of them the back-off's 20 mm lift
 
 
 def test_run_trial_uses_the_backend_defaults_and_the_config():

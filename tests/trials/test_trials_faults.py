@@ -47,6 +47,8 @@ def test_the_faults_are_part_of_the_campaigns_identity(tmp_path, capsys):
     (["run", "exploratory", "--fault", "link_loss"], "the kinematic backend cannot take 'link_loss'"),
     (["run", "exploratory", "--robot", "vme", "--link", "vme:///dev/bus/vme", "--fault", "wrist_dropout"],
      "never into the real arm"),
+    (["trials", "exploratory", "--robot", "vme", "--sim", "pybullet", "--n", "2"],
+     "--robot vme runs every trial through the VME link to an emulator of its own; leave out --sim pybullet"),
 ])
 def test_bad_fault_options_are_one_sentence_and_exit_2(tmp_path, capsys, argv, words):
     assert main(argv + (["--store", str(tmp_path / "x.db")] if argv[0] == "trials" else [])) == 2
@@ -61,3 +63,22 @@ def test_run_with_a_fault_reports_its_record(capsys):
     assert out["failure_mode"] == "fault" and out["faults"] == [rec["detected_by"]]
     assert (rec["kind"], rec["ending"], rec["unsafe"]) == ("wrist_stuck", "hydraulics off", [])
     assert rec["latency_ticks"] == 3 and rec["detected_tick"] == rec["injected_tick"] + 3
+
+
+def test_a_campaign_through_the_vme_link_injects_each_trials_fault_in_the_emulator(tmp_path, capsys):
+    """--robot vme: each trial through the link to an emulator of its own, which injects the trial's fault; the
+    detection is timed on the emulated world's clock (a count jump is seen on the tick it shows). Lock-step
+    kinds only: the link's own (timed) kinds run on the real-time loop, which a loaded machine makes late; the
+    fault benchmark runs those."""
+    db = tmp_path / "v.db"
+    argv = ["trials", "exploratory", "--robot", "vme", "--faults", "resolver_jump,base_dropout", "--n", "2",
+            "--store", str(db), "--workers", "2", "--no-progress", "--json"]
+    assert main(argv) == 0
+    s = json.loads(capsys.readouterr().out)
+    with sqlite3.connect(db) as con:
+        assert con.execute("SELECT sim FROM campaign").fetchone() == ("emulator",)
+    assert set(s["faults"]) == {"resolver_jump", "base_dropout"} and s["failure_modes"] == {"fault": 2}
+    jump, base = s["faults"]["resolver_jump"], s["faults"]["base_dropout"]
+    assert (jump["detected"], jump["latency_ticks_max"], jump["unsafe"]) == (1, 0, 0)
+    assert (base["detected"], base["unsafe"], base["endings"]) == (1, 0, {"hydraulics off": 1})
+    assert base["latency_ticks_max"] <= 5
