@@ -28,9 +28,18 @@ gives: the readings, the commands the controller wrote, and the clock.
   command has lost its force, ``joint_not_following``), and the clock (a
   period much longer than 10 ms is an ``overrun``).
 
+- :class:`ForceAgreementMonitor`: the wrist sensor against the base sensor.
+  The arm's weight does not change, so the force it exerts on its base
+  changes only by the contact force on the plate (and the arm's inertia):
+  a step in the difference of the two, between one window's mean and the
+  next's, is a bias on one of them (``wrist_base_disagree``).
+
 What physics hides is said where it applies: a frozen resolver is invisible
-while its joint is at rest (the reading is right), a bias step on the wrist
-is a force step like contact onset (no second wrist sensor tells them apart).
+while its joint is at rest (the reading is right); a bias step on the wrist
+is a force step like contact onset to the wrist alone, and the base sensor,
+which tells them apart, also feels the whole arm's inertia (tens of newtons
+in a stick-slip jump), so only a step beyond :attr:`MonitorLimits.agreement_limit_n`,
+over windows of half a second, is told.
 The thresholds are the fault-free runs' extremes with a margin (see
 docs/benchmarks.md, "Faults mid-insertion"), so that no fault-free run trips
 them.
@@ -47,7 +56,7 @@ import pinocchio as pin
 from .model import NominalModel
 
 __all__ = ["ADC_FULL_SCALE_V", "LIVE_TICKS", "VALVE_FULL_OPEN_V", "MonitorLimits", "ChannelMonitor", "JointMonitor",
-           "FrozenEncoderMonitor"]
+           "FrozenEncoderMonitor", "ForceAgreementMonitor"]
 
 #: The Data Translation ADC's input range (the wrist bridges): +-10 V.
 ADC_FULL_SCALE_V = 10.0
@@ -77,14 +86,16 @@ class MonitorLimits:
     motion_margin_speed: float = 0.05  # ... plus this fraction of the joint's top speed (load droop) is a fault
     lag_volts: float = 9.0  # a valve command this strong ...
     lag_ticks: int = 40  # ... for this many ticks without the joint moving its way: not following
+    agreement_window_ticks: int = 75  # the wrist and base forces are compared as means over this many ticks ...
+    agreement_limit_n: float = 25.0  # ... a step in their difference beyond this between two windows is a fault
 
     def __post_init__(self) -> None:
         for name in ("frozen_ticks", "stuck_ticks", "saturation_ticks", "jump_margin_counts", "motion_window_ticks",
-                     "motion_margin_counts", "lag_ticks"):
+                     "motion_margin_counts", "lag_ticks", "agreement_window_ticks"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"MonitorLimits.{name}: expected a positive integer, got {v!r}")
-        for name in ("saturation_fraction", "overrun_periods", "lag_volts", "motion_margin_speed"):
+        for name in ("saturation_fraction", "overrun_periods", "lag_volts", "motion_margin_speed", "agreement_limit_n"):
             _positive("MonitorLimits", name, getattr(self, name))
 
 
@@ -366,3 +377,51 @@ class FrozenEncoderMonitor:
         self.expected_rad[moved] = 0.0
         j = int(np.argmax(self.expected_rad))
         return j if self.expected_rad[j] > self.limit_rad else None
+
+
+class ForceAgreementMonitor:
+    """The wrist's contact force against the base sensor's force, both in base axes (:mod:`autoinsert.robot.bsc`).
+
+    Everything on the arm but the contact is its own constant weight, so the
+    force the arm exerts on its base is that weight plus the contact force on
+    the plate (the force the surfaces push it with), plus the links' inertia:
+    ``F_base - f_contact`` stays put while the two sensors agree. Its mean
+    over the last ``agreement_window_ticks`` is compared with the mean over
+    the window before; a difference beyond ``agreement_limit_n`` is a step one
+    sensor made alone: a wrist (or base) bias. The windows average the wrist's
+    reading noise and the arm's accelerations (a mean inertial force is the
+    mass times a change of speed over the window); a slow drift of the
+    wrist's payload compensation with the orientation passes.
+    """
+
+    def __init__(self, limits: MonitorLimits | None = None) -> None:
+        self.limits = limits or MonitorLimits()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the history (no verdict until two windows have filled again)."""
+        self._buf = np.zeros((2 * self.limits.agreement_window_ticks, 3))
+        self._n = 0
+        self._sum_new = np.zeros(3)  # of the newer window's differences
+        self._sum_old = np.zeros(3)  # of the older window's
+
+    def update(self, base_force_n: np.ndarray, contact_force_base_n: np.ndarray) -> tuple[str, ...]:
+        """This tick's verdict from the base sensor's force and the wrist's contact force [N], both in base axes."""
+        w = self.limits.agreement_window_ticks
+        d = np.asarray(base_force_n, dtype=float)[:3] - np.asarray(contact_force_base_n, dtype=float)[:3]
+        i = self._n % (2 * w)
+        leaving_new = self._buf[(i - w) % (2 * w)]  # the oldest of the newer window moves to the older one
+        if self._n >= w:
+            self._sum_new -= leaving_new
+            self._sum_old += leaving_new
+        if self._n >= 2 * w:
+            self._sum_old -= self._buf[i]
+        self._buf[i] = d
+        self._sum_new += d
+        self._n += 1
+        if self._n < 2 * w:
+            return ()
+        step = float(np.linalg.norm(self._sum_new - self._sum_old)) / w
+        if step > self.limits.agreement_limit_n:
+            return (f"wrist_base_disagree {step:.0f} N",)
+        return ()

@@ -16,13 +16,15 @@ provenance. The wrist reading is zeroed against free-space readings taken at
 :meth:`SensedArm.start`, before any contact.
 
 Every tick the fault monitors (:mod:`autoinsert.robot.monitors`) check the
-bridges, the base sensor, the resolvers against the valve commands and the
-clock. On the first fault they see, or one the robot reports, the arm stops
+bridges, the base sensor, the resolvers against the valve commands, the
+clock, and the wrist's contact force against the base sensor's force. On the first fault they see, or one the robot reports, the arm stops
 at once: the robot goes to its error state (valves to zero, hydraulics off)
 and from then on each tick only reads; every sample carries the faults.
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 
@@ -34,7 +36,7 @@ from .compliance import Admittance, Compliance
 from .gec import GECModel
 from .interface import RobotInterface, RobotState
 from .model import ModelError, NominalModel, default_model
-from .monitors import ADC_FULL_SCALE_V, ChannelMonitor, FrozenEncoderMonitor, JointMonitor
+from .monitors import ADC_FULL_SCALE_V, ChannelMonitor, ForceAgreementMonitor, FrozenEncoderMonitor, JointMonitor
 
 __all__ = ["SensedArm", "REFERENCE_READINGS"]
 
@@ -71,6 +73,7 @@ class SensedArm:
         self._step_rad = nominal.resolver_step_rad
         self._bridges = ChannelMonitor("wrist", ADC_FULL_SCALE_V)
         self._base = ChannelMonitor("base", None)
+        self._agreement = ForceAgreementMonitor()
         self.faults: tuple[str, ...] = ()  # what stopped the arm (empty while it runs)
 
     def start(self) -> ArmSample:
@@ -102,8 +105,16 @@ class SensedArm:
     def tick(self) -> ArmSample:
         if self._last is not None and self.admittance.compliance is not None:
             self.layer.displacement = self.admittance.step(self._last.wrench_tool, self.period_s)
-        self._last = self._sample(self._step())
-        return self._last
+        state = self._step()
+        sample = self._sample(state)
+        if not self.faults and state.hydraulics_on:
+            seen = self._agreement.update(state.base_wrench[:3], sample.tool_pose[:3, :3] @ sample.wrench_tool[:3])
+            if seen:
+                self.stop("; ".join(seen))
+                self.faults = seen
+                sample = replace(sample, faults=seen)
+        self._last = sample
+        return sample
 
     def _frozen_resolver(self, state: RobotState, volts: np.ndarray | None) -> tuple[str, ...]:
         """A valve driving a joint past everything that may hold it while its count does not move (the base

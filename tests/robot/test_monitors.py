@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from autoinsert.robot.model import default_model
-from autoinsert.robot.monitors import (ADC_FULL_SCALE_V, LIVE_TICKS, VALVE_FULL_OPEN_V, ChannelMonitor, JointMonitor,
-                                       MonitorLimits)
+from autoinsert.robot.monitors import (ADC_FULL_SCALE_V, LIVE_TICKS, VALVE_FULL_OPEN_V, ChannelMonitor,
+                                       ForceAgreementMonitor, JointMonitor, MonitorLimits)
 
 RNG = np.random.default_rng(11)
 MODEL = default_model()
@@ -126,7 +126,41 @@ def test_a_long_period_is_an_overrun():
     assert jm.update(0.05, np.zeros(6), None) == ("overrun 40 ms",)
 
 
-@pytest.mark.parametrize("field, value", [("frozen_ticks", 0), ("lag_volts", -1.0), ("motion_margin_speed", math.inf)])
+WEIGHT_N = np.array([0.0, 0.0, -1137.0])  # the arm's weight on its base
+
+
+def _agreement(contact, wrist_extra, n=600):
+    """Tick of the first verdict (None) and the verdicts, for a contact force profile ``contact(k)`` that both
+    sensors feel and ``wrist_extra(k)`` that only the wrist reads; the wrist's noise is its 5 N a reading."""
+    m = ForceAgreementMonitor()
+    for k in range(n):
+        c = np.asarray(contact(k), dtype=float)
+        base = WEIGHT_N + c + RNG.normal(0.0, 1.0, 3)
+        wrist = c + np.asarray(wrist_extra(k), dtype=float) + RNG.normal(0.0, 5.0, 3)
+        f = m.update(base, wrist)
+        if f:
+            return k, f
+    return None, ()
+
+
+def test_contact_both_sensors_feel_is_no_disagreement():
+    onset = lambda k: [0.0, 0.0, 0.0] if k < 200 else [30.0, -20.0, 250.0]  # noqa: E731
+    assert _agreement(onset, lambda k: 0.0) == (None, ())
+
+
+def test_a_wrist_bias_step_the_base_does_not_feel_is_told_within_the_window():
+    k, f = _agreement(lambda k: [0.0, 0.0, 80.0], lambda k: [0.0, -40.0, 0.0] if k >= 300 else 0.0)
+    w = MonitorLimits().agreement_window_ticks
+    # the newer window's mean reaches the 25 N limit once 25/40 of it holds the bias
+    assert k is not None and 300 + 0.5 * w <= k <= 300 + 0.8 * w and f[0].startswith("wrist_base_disagree")
+
+
+def test_a_bias_under_the_limit_passes():
+    assert _agreement(lambda k: 0.0, lambda k: [15.0, 0.0, 0.0] if k >= 300 else 0.0) == (None, ())
+
+
+@pytest.mark.parametrize("field, value", [("frozen_ticks", 0), ("lag_volts", -1.0), ("motion_margin_speed", math.inf),
+                                          ("agreement_window_ticks", 0), ("agreement_limit_n", 0.0)])
 def test_limits_name_the_bad_field(field, value):
     with pytest.raises(ValueError, match=f"MonitorLimits.{field}"):
         MonitorLimits(**{field: value})
