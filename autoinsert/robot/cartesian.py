@@ -180,6 +180,13 @@ class PositionLayer:
             self._goal = self._goal @ self.displacement
         self.displacement = np.eye(4)
 
+    def recentre(self) -> None:
+        """Make the measured tool pose the set-point and the goal (the displacement cleared): the joint loops
+        then hold where the arm is, instead of winding up towards a set-point a surface keeps it from."""
+        self._set = self.tool_pose()
+        self._goal = self._set.copy()
+        self.displacement = np.eye(4)
+
     def at_goal(self, tol_m: float = 1e-6) -> bool:
         """Has the set-point reached the goal (the arm may still be settling)?"""
         assert self._set is not None and self._goal is not None

@@ -34,7 +34,7 @@ Pure numpy functions; :class:`Compliance` is the validated configuration.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pinocchio as pin
@@ -76,6 +76,19 @@ class Compliance:
       furthest contact may move the plate from where it is commanded.
     - ``filter_s``: time constant of the first-order filter on the wrench
       (the wrist sensor's noise is about 5 N per reading).
+    - ``hold_below``, ``hold_above``: a band per axis (N, Nm) about the wanted
+      wrench (0 and 0: the plain admittance). Once the wrench reaches the
+      wanted value the offset holds still until the error ``w - w_des`` leaves
+      the band (below ``-hold_below`` or above ``+hold_above``); it then moves
+      again until the wrench is back at the wanted value.
+    - ``max_rate``: the offset's speed limit per axis (m/s, rad/s; inf: none).
+
+    The band and the speed limit are for the hydraulic arm: its joints stick
+    (30 % stiction) and break away a count at a time, so a set-point that
+    keeps moving by fractions of a count winds the joint loops up until a joint
+    slips and the push jumps. Creeping slowly until the push is in its band
+    and then holding the set-point still (the joint loops hold inside a count)
+    keeps the push where the slip left it (``benchmarks/compliance.py``).
     """
 
     damping: tuple[float, ...] = (STIFF,) * 6
@@ -85,10 +98,16 @@ class Compliance:
     max_offset_m: float = 0.010
     max_offset_rad: float = 0.02
     filter_s: float = 0.03
+    hold_below: tuple[float, ...] = (0.0,) * 6
+    hold_above: tuple[float, ...] = (0.0,) * 6
+    max_rate: tuple[float, ...] = (STIFF,) * 6
 
     def __post_init__(self) -> None:
         _six("damping", tuple(self.damping), allow_inf=True, positive=True)
         _six("stiffness", tuple(self.stiffness), allow_inf=False, positive=False)
+        _six("hold_below", tuple(self.hold_below), allow_inf=False, positive=False)
+        _six("hold_above", tuple(self.hold_above), allow_inf=False, positive=False)
+        _six("max_rate", tuple(self.max_rate), allow_inf=True, positive=True)
         if len(self.wrench_n) != 6 or not all(math.isfinite(float(w)) for w in self.wrench_n):
             raise ModelError(f"Compliance.wrench_n: expected 6 finite values [N, Nm], got {self.wrench_n!r}")
         for name in ("max_offset_m", "max_offset_rad", "filter_s"):
@@ -99,6 +118,11 @@ class Compliance:
             T = np.asarray(self.frame_in_tool, dtype=float)
             if T.shape != (4, 4) or not np.all(np.isfinite(T)):
                 raise ModelError(f"Compliance.frame_in_tool: expected a finite 4x4 pose, got shape {T.shape}")
+
+    @property
+    def banded(self) -> bool:
+        """Whether some axis holds in a band (:attr:`hold_below`, :attr:`hold_above`)."""
+        return any(v > 0 for v in (*self.hold_below, *self.hold_above))
 
     @property
     def soft(self) -> np.ndarray:
@@ -112,14 +136,19 @@ class AdmittanceState:
 
     offset: np.ndarray = field(default_factory=lambda: np.zeros(6))
     wrench: np.ndarray | None = None
+    holding: np.ndarray = field(default_factory=lambda: np.zeros(6, dtype=bool))  # axes holding in their band
+    error: np.ndarray | None = None  # the last error w_f - w_des
 
 
 def admittance_step(state: AdmittanceState, wrench_C: np.ndarray, c: Compliance, dt_s: float) -> AdmittanceState:
     """Advance the offset one period ``dt_s`` under the measured contact wrench ``wrench_C`` (compliance axes).
 
-    Explicit Euler on ``D dx/dt = (w_f - w_des) - K x`` per soft axis, ``w_f``
-    the filtered wrench; stiff axes keep a zero offset. The translation and
-    the rotation parts are clamped at ``max_offset_m`` and ``max_offset_rad``.
+    Explicit Euler on ``D dx/dt = e - K x`` per soft axis, ``e`` the filtered
+    wrench's error ``w_f - w_des``, the rate clamped at ``max_rate``; an axis
+    with a hold band holds (zero rate) from the tick its error reaches or
+    crosses zero until the error leaves the band. Stiff axes keep a zero offset.
+    The translation and the rotation parts are clamped at ``max_offset_m`` and
+    ``max_offset_rad``.
     """
     w = np.asarray(wrench_C, dtype=float)
     if state.wrench is None:
@@ -131,12 +160,19 @@ def admittance_step(state: AdmittanceState, wrench_C: np.ndarray, c: Compliance,
     K = np.asarray(c.stiffness, dtype=float)
     soft = np.isfinite(D)
     x = np.where(soft, state.offset, 0.0)
+    e = wf - np.asarray(c.wrench_n, dtype=float)
+    lo, hi = np.asarray(c.hold_below, dtype=float), np.asarray(c.hold_above, dtype=float)
+    banded = (lo > 0) | (hi > 0)
+    reached = np.zeros(6, dtype=bool) if state.error is None else e * state.error <= 0
+    holding = banded & (e >= -lo) & (e <= hi) & (state.holding | reached)
     rate = np.zeros(6)
-    rate[soft] = ((wf - np.asarray(c.wrench_n, dtype=float)) - K * x)[soft] / D[soft]
+    rate[soft] = (e - K * x)[soft] / D[soft]
+    lim = np.asarray(c.max_rate, dtype=float)
+    rate = np.where(holding, 0.0, np.minimum(np.maximum(rate, -lim), lim))
     x = x + rate * dt_s
     x[:3] = _clamp_norm(x[:3], c.max_offset_m)
     x[3:] = _clamp_norm(x[3:], c.max_offset_rad)
-    return AdmittanceState(np.where(soft, x, 0.0), wf)
+    return AdmittanceState(np.where(soft, x, 0.0), wf, holding, e)
 
 
 def _clamp_norm(v: np.ndarray, limit: float) -> np.ndarray:
@@ -182,6 +218,7 @@ class Admittance:
         self.compliance: Compliance | None = None
         self.state = AdmittanceState()
         self._frame = self.default_frame
+        self.switched = False  # an axis began or ended holding in its band on the last step
 
     def set(self, compliance: Compliance | None) -> None:
         """Switch to ``compliance`` with a zero offset (the caller absorbed the old one)."""
@@ -196,6 +233,13 @@ class Admittance:
         """One period: the new displacement of the set-point (4x4, tool frame)."""
         if self.compliance is None:
             return np.eye(4)
+        before = self.state.holding
         self.state = admittance_step(self.state, wrench_in_frame(wrench_tool, self._frame), self.compliance, dt_s)
+        self.switched = bool(np.any(before != self.state.holding))
         return offset_in_tool(self.state.offset, self._frame)
+
+    def rebase(self) -> None:
+        """Zero the offset, keeping the filter and the hold state: the caller moved the set-point to where the
+        arm is (the offset is in it now)."""
+        self.state = replace(self.state, offset=np.zeros(6))
 

@@ -105,6 +105,9 @@ class SensedArm:
     def tick(self) -> ArmSample:
         if self._last is not None and self.admittance.compliance is not None:
             self.layer.displacement = self.admittance.step(self._last.wrench_tool, self.period_s)
+            if self.admittance.switched:  # a push reached its band, or left it: go on from where the arm is
+                self.layer.recentre()
+                self.admittance.rebase()
         state = self._step()
         sample = self._sample(state)
         if not self.faults and state.hydraulics_on:

@@ -101,3 +101,14 @@ def test_bsc_in_position_band_follows_the_resolver_resolution():
     assert twelve.gains == BSCGains()  # 12-bit resolvers: exactly the designed defaults
     sixteen = make_controller("bsc", 0.01, replace(default_model(), resolver_counts_per_rev=65536))
     assert sixteen.gains.hold_band_rad == pytest.approx(0.6 * 2 * np.pi / 65536)
+
+
+def test_recentre_makes_where_the_arm_is_the_set_point_and_the_goal(layer):
+    target = _pose([1.30, 0.10, 0.10])
+    layer.command(target)
+    for _ in range(20):  # on the way: the set-point is ahead of the arm
+        layer.tick()
+    layer.displacement = _pose([0.0, 0.0, -0.003])
+    layer.recentre()
+    assert layer.at_goal() and np.array_equal(layer.displacement, np.eye(4))
+    np.testing.assert_allclose(layer._set, layer.tool_pose(), atol=1e-12)

@@ -67,7 +67,59 @@ def test_admittance_of_an_arm_is_stiff_until_told_and_uses_the_plate_frame():
     np.testing.assert_allclose(D[:3, 3], [0, 0, 10.0 / 1e3 * DT], atol=1e-15)
 
 
+def _banded():
+    """z force-regulated at 50 N, creeping at most 1 mm/s, holding once there until the push leaves 42-95 N."""
+    return Compliance(damping=(STIFF, STIFF, 1e3, STIFF, STIFF, STIFF), wrench_n=(0, 0, 50.0, 0, 0, 0), filter_s=0.0,
+                      hold_below=(0, 0, 8.0, 0, 0, 0), hold_above=(0, 0, 45.0, 0, 0, 0),
+                      max_rate=(STIFF, STIFF, 1e-3, STIFF, STIFF, STIFF))
+
+
+def test_a_banded_axis_creeps_at_its_rate_limit_then_holds_in_its_band():
+    c, st = _banded(), AdmittanceState()
+    for _ in range(100):  # nothing pushes back: 50 N / 1e3 N s/m would be 50 mm/s; the limit makes it 1 mm/s
+        st = admittance_step(st, np.zeros(6), c, DT)
+    assert st.offset[2] == pytest.approx(-1e-3, rel=1e-12) and not st.holding[2]
+    st = admittance_step(st, np.array([0, 0, 52.0, 0, 0, 0]), c, DT)  # the push reached 50 N: hold from here
+    assert st.holding[2] and st.offset[2] == pytest.approx(-1e-3, rel=1e-12)
+    for f in (60.0, 43.0, 94.0, 80.0):  # anywhere in the band the set-point stays
+        st = admittance_step(st, np.array([0, 0, f, 0, 0, 0]), c, DT)
+        assert st.holding[2] and st.offset[2] == pytest.approx(-1e-3, rel=1e-12)
+    st = admittance_step(st, np.array([0, 0, 120.0, 0, 0, 0]), c, DT)  # above it: back off, at the limit
+    assert not st.holding[2] and st.offset[2] == pytest.approx(-1e-3 + 1e-5, rel=1e-9)
+    st = admittance_step(st, np.array([0, 0, 90.0, 0, 0, 0]), c, DT)  # back in the band, not yet at 50 N: on
+    assert not st.holding[2]
+    st = admittance_step(st, np.array([0, 0, 48.0, 0, 0, 0]), c, DT)  # crossed 50 N on the way down: hold again
+    assert st.holding[2]
+    st = admittance_step(st, np.array([0, 0, 20.0, 0, 0, 0]), c, DT)  # fell below the band: creep down again
+    assert not st.holding[2] and st.offset[2] < -1e-3 + 2e-5
+
+
+def test_the_plain_admittance_never_holds():
+    c = Compliance(damping=(STIFF, STIFF, 1e4, STIFF, STIFF, STIFF), wrench_n=(0, 0, 50.0, 0, 0, 0), filter_s=0.0)
+    assert not c.banded and _banded().banded
+    st = AdmittanceState()
+    for f in (0.0, 60.0, 40.0):
+        st = admittance_step(st, np.array([0, 0, f, 0, 0, 0]), c, DT)
+        assert not st.holding.any()
+
+
+def test_the_arm_admittance_says_when_an_axis_begins_or_ends_holding_and_rebases():
+    adm = Admittance(np.eye(4))
+    adm.set(_banded())
+    adm.step(np.zeros(6), DT)
+    adm.step(np.zeros(6), DT)
+    assert not adm.switched and adm.state.offset[2] < 0
+    adm.step(np.array([0, 0, 55.0, 0, 0, 0]), DT)
+    assert adm.switched
+    adm.rebase()
+    assert np.all(adm.state.offset == 0) and adm.state.holding[2]
+    adm.step(np.array([0, 0, 55.0, 0, 0, 0]), DT)
+    assert not adm.switched
+
+
 @pytest.mark.parametrize("kwargs, message", [
+    ({"hold_below": (0, 0, -1.0, 0, 0, 0)}, r"Compliance.hold_below\[2\] \(z\): expected a number >= 0, got -1.0"),
+    ({"max_rate": (0.0,) * 6}, r"Compliance.max_rate\[0\] \(x\): expected a number > 0 \(inf: stiff\), got 0.0"),
     ({"damping": (0.0,) * 6}, r"Compliance.damping\[0\] \(x\): expected a number > 0 \(inf: stiff\), got 0.0"),
     ({"stiffness": (0, 0, 0, 0, 0, -1.0)}, r"Compliance.stiffness\[5\] \(yaw\): expected a number >= 0, got -1.0"),
     ({"stiffness": (math.inf,) * 6}, r"Compliance.stiffness\[0\] \(x\)"),
