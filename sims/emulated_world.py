@@ -24,6 +24,7 @@ from typing import Iterator
 from autoinsert.backends import World
 from autoinsert.faults import FaultSpec
 from autoinsert.fixture import ReceptacleGeometry
+from autoinsert.robot.interface import RobotInterface
 from autoinsert.robot.vme import world as vme_world
 from sims.faults import FaultProbe
 from sims.testbed_arm import default_gec, default_wrist_calibration
@@ -41,10 +42,16 @@ STOP_NOTED_WITHIN_S = 2.0
 
 
 class EmulatorFaultProbe:
-    """The emulator's fault truth (:class:`sims.faults.FaultProbe`, kept by its world), read after the run."""
+    """The emulator's fault truth (:class:`sims.faults.FaultProbe`, kept by its world), read after the run.
 
-    def __init__(self, server: EmulatorServer) -> None:
+    ``robot``: the controller's side of the link, shut down (it leaves the link, as the run's end does) when it
+    has seen a fault the world has not felt yet: a lost link cannot carry the stop, and the lock-step world
+    waits for the controller, so it feels the stop when the controller goes.
+    """
+
+    def __init__(self, server: EmulatorServer, robot: RobotInterface) -> None:
         self._server = server
+        self._robot = robot
 
     @property
     def _probe(self) -> FaultProbe:
@@ -72,10 +79,16 @@ class EmulatorFaultProbe:
         the controller saw no fault; the arm's own tick counts on the other side of the link."""
         if not faults:
             return None
-        t_end = time.perf_counter() + STOP_NOTED_WITHIN_S
+        if not self._stop_noted(0.2):
+            self._robot.shutdown()
+            self._stop_noted(STOP_NOTED_WITHIN_S)
+        return self._probe.stopped_tick
+
+    def _stop_noted(self, within_s: float) -> bool:
+        t_end = time.perf_counter() + within_s
         while self._probe.stopped_tick is None and time.perf_counter() < t_end:
             time.sleep(0.01)
-        return self._probe.stopped_tick
+        return self._probe.stopped_tick is not None
 
 
 @contextmanager
@@ -88,4 +101,5 @@ def open_world(receptacle: ReceptacleGeometry, *, seed: int = 0, fault: FaultSpe
         link = server.url + (REAL_TIME_LINK if timed else LOCKSTEP_LINK)
         with vme_world.open_world(receptacle, seed=seed, link=link, wrist=default_wrist_calibration(),
                                   gec=default_gec(), controller=controller, fault=fault) as world:
-            yield replace(world, probe=None if fault is None else EmulatorFaultProbe(server))
+            robot = world.arm.robot  # type: ignore[attr-defined]
+            yield replace(world, probe=None if fault is None else EmulatorFaultProbe(server, robot))
