@@ -1,12 +1,14 @@
-"""Campaign throughput: trials per second per core with 1 and 2 local workers and on a 2-worker Dask LocalCluster.
+"""Campaign throughput: trials per second per core with 1 and 2 local workers and on 1- and 2-worker Dask LocalClusters.
 
 Runs the same seeded campaign (same trials) on each engine into a throw-away
 store, the whole machinery included (spec building, pickling, the SQLite
 commit of every trial). Two rates per engine: ``trials_per_s`` over the whole
 call (pool or cluster start-up included) and ``steady_trials_per_s`` from the
 first finished trial to the last. ``realtime_factor_per_core`` is simulated
-seconds per wall second per worker. Targets checked: 1000 kinematic trials in
-<= 60 s on 2 cores, pybullet >= 20x real time per core, 2 workers >= 1.8x one.
+seconds per wall second per worker. Every engine's outcomes are compared with
+the first one's, trial by trial (success, failure mode, ticks, simulated time,
+peak force). Targets checked: 1000 kinematic trials in <= 60 s on 2 cores,
+pybullet >= 20x real time per core, 2 workers >= 1.8x one (local and Dask).
 
     python benchmarks/campaign.py [--trial autoinsert.runner:run_trial] [--sim kinematic] [--n 200]
     python benchmarks/campaign.py --trial tests/trials/doubles.py:scripted_trial   # machinery only
@@ -40,7 +42,12 @@ def measure(cfg: CampaignConfig, label: str, workdir: Path, **kw) -> dict:
         sim_s = sum(r.result.sim_time_s for r in st.trials(run.campaign_id))
     workers = kw.get("workers") or 1
     steady = (len(stamps) - 1) / (stamps[-1] - stamps[0]) if len(stamps) > 2 and stamps[-1] > stamps[0] else None
+    with TrialStore.open(store, readonly=True) as st:
+        outcomes = {(r.point, r.trial_index): (r.result.success, r.result.failure_mode, r.result.ticks,
+                                               r.result.sim_time_s, r.result.peak_force_n)
+                    for r in st.trials(run.campaign_id)}
     return {
+        "outcomes": outcomes,
         "engine": label,
         "executor": run.executor,
         "workers": workers,
@@ -92,21 +99,24 @@ def main() -> int:
                 print("campaign benchmark: distributed not installed, skipping the LocalCluster run "
                       "(pip install 'autoinsert[dask]')", file=sys.stderr)
             else:
-                t0 = time.perf_counter()
-                with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                              dashboard_address="127.0.0.1:0") as cluster:
-                    startup = time.perf_counter() - t0
-                    r = measure(cfg, "dask-localcluster-2", work, executor="dask",
-                                scheduler=cluster.scheduler_address, workers=2)
-                    r["cluster_startup_s"] = round(startup, 2)
-                    results.append(r)
+                for n_workers in (1, 2):
+                    t0 = time.perf_counter()
+                    with distributed.LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                                                  dashboard_address="127.0.0.1:0") as cluster:
+                        startup = time.perf_counter() - t0
+                        r = measure(cfg, f"dask-localcluster-{n_workers}", work, executor="dask",
+                                    scheduler=cluster.scheduler_address, workers=n_workers)
+                        r["cluster_startup_s"] = round(startup, 2)
+                        results.append(r)
+    reference = results[0].pop("outcomes")
+    for r in results[1:]:
+        r["outcomes_identical_to_local_1"] = r.pop("outcomes") == reference
     by = {r["engine"]: r for r in results}
-    one = by["local-1"]
 
-    def ratio(name: str, key: str = "trials_per_s") -> float | None:
-        if name not in by or not one[key] or by[name][key] is None:
+    def ratio(name: str, key: str = "trials_per_s", base: str = "local-1") -> float | None:
+        if name not in by or base not in by or not by[base][key] or by[name][key] is None:
             return None
-        return round(by[name][key] / one[key], 2)
+        return round(by[name][key] / by[base][key], 2)
 
     two = by["local-2"]
     out = {
@@ -122,6 +132,8 @@ def main() -> int:
         "speedup_local_2_vs_1_steady": ratio("local-2", "steady_trials_per_s"),
         "speedup_dask_2_vs_local_1": ratio("dask-localcluster-2"),
         "speedup_dask_2_vs_local_1_steady": ratio("dask-localcluster-2", "steady_trials_per_s"),
+        "speedup_dask_2_vs_dask_1": ratio("dask-localcluster-2", base="dask-localcluster-1"),
+        "speedup_dask_2_vs_dask_1_steady": ratio("dask-localcluster-2", "steady_trials_per_s", "dask-localcluster-1"),
         "estimated_1000_trials_2_workers_s": round(1000 / (two["steady_trials_per_s"] or two["trials_per_s"])
                                                    + (two["wall_s"] - two["trials"] / (two["steady_trials_per_s"]
                                                                                          or two["trials_per_s"])), 1),

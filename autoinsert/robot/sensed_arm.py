@@ -17,9 +17,10 @@ provenance. The wrist reading is zeroed against free-space readings taken at
 
 Every tick the fault monitors (:mod:`autoinsert.robot.monitors`) check the
 bridges, the base sensor, the resolvers against the valve commands, the
-clock, and the wrist's contact force against the base sensor's force. On the first fault they see, or one the robot reports, the arm stops
-at once: the robot goes to its error state (valves to zero, hydraulics off)
-and from then on each tick only reads; every sample carries the faults.
+clock, and the wrist's contact force against the base sensor's force. On the
+first fault they see, or one the robot reports, the arm stops at once: the
+robot goes to its error state (valves to zero, hydraulics off) and from then
+on each tick only reads; every sample carries the faults.
 """
 
 from __future__ import annotations
@@ -109,15 +110,21 @@ class SensedArm:
                 self.layer.recentre()
                 self.admittance.rebase()
         state = self._step()
-        sample = self._sample(state)
-        if not self.faults and state.hydraulics_on:
-            seen = self._agreement.update(state.base_wrench[:3], sample.tool_pose[:3, :3] @ sample.wrench_tool[:3])
-            if seen:
-                self.stop("; ".join(seen))
-                self.faults = seen
-                sample = replace(sample, faults=seen)
-        self._last = sample
-        return sample
+        self._last = self._cross_check(state, self._sample(state))
+        return self._last
+
+    def _cross_check(self, state: RobotState, sample: ArmSample) -> ArmSample:
+        """The wrist's contact force (base axes) against the base sensor's force
+        (:class:`~autoinsert.robot.monitors.ForceAgreementMonitor`); on a disagreement stop the arm, and the
+        sample carries the fault."""
+        if self.faults or not state.hydraulics_on:
+            return sample
+        seen = self._agreement.update(state.base_wrench[:3], sample.tool_pose[:3, :3] @ sample.wrench_tool[:3])
+        if not seen:
+            return sample
+        self.stop("; ".join(seen))
+        self.faults = seen
+        return replace(sample, faults=seen)
 
     def _frozen_resolver(self, state: RobotState, volts: np.ndarray | None) -> tuple[str, ...]:
         """A valve driving a joint past everything that may hold it while its count does not move (the base

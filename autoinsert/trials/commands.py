@@ -157,6 +157,9 @@ def _print_summary(tree: str, sim: str, s: dict[str, Any]) -> None:
     if s["failure_modes"]:
         print("  failures: " + ", ".join(f"{m} {c}" for m, c in s["failure_modes"].items()))
     print(f"  peak force: max {s['peak_force_max_n']:.0f} N (limit {s['force_limit_n']:.0f} N)")
+    if s.get("trials_per_hour_per_core"):
+        print(f"  throughput: {s['trials_per_hour_per_core']:.0f} trials per hour per core (each trial's own wall "
+              "time; size a cluster by it)")
     if len(s.get("points", [])) > 1:
         for pt in s["points"]:
             lo, hi = pt["wilson95"]
@@ -212,6 +215,7 @@ def cmd_trials(args: argparse.Namespace) -> int:
         out = {key: s[key] for key in ("n", "successes", "success_rate", "wilson95", "failure_modes",
                                        "peak_force_max_n")}
         out.update(wall_s=run.wall_s, force_limit_n=s["force_limit_n"], sim_time_mean_s=s["sim_time_mean_s"],
+                   trials_per_hour_per_core=s["trials_per_hour_per_core"],
                    errors=s["errors"], campaign_id=run.campaign_id, config_hash=run.config_hash,
                    store=str(args.store), total=run.total, complete=run.complete, interrupted=run.interrupted,
                    ran=run.ran, skipped=run.skipped, points=s["points"])

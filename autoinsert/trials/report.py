@@ -219,6 +219,7 @@ def _html(camps: list[_Campaign], summaries: dict[int, dict[str, Any]], store: P
             "<tr>" + "".join(f"<td>{e(str(v))}</td>" for v in (
                 c.row.id, c.row.tree, c.row.sim, f"{s['successes']} / {s['n']}", _fmt_rate(s), fm, t,
                 f"{s['peak_force_max_n']:.0f} / {s['force_limit_n']:.0f}",
+                "n/a" if s["trials_per_hour_per_core"] is None else f"{s['trials_per_hour_per_core']:.0f}",
                 f"{mis.get('distribution', '?')}: {mis_txt}",
                 json.dumps(ident.get("config", {}), sort_keys=True) + (
                     " sweep " + json.dumps(ident["sweep"]) if ident.get("sweep") else ""), c.row.seed, c.row.project_version, c.row.created,
@@ -244,6 +245,7 @@ def _html(camps: list[_Campaign], summaries: dict[int, dict[str, Any]], store: P
                      for name, cap in PLOTS)
     head = ("<tr><th>campaign</th><th>tree</th><th>sim</th><th>inserted</th><th>success (Wilson 95 %)</th>"
             "<th>failure modes</th><th>mean insertion time [s]</th><th>peak force max / limit [N]</th>"
+            "<th>trials per hour per core</th>"
             "<th>misalignment</th><th>tree parameters</th><th>seed</th><th>version</th><th>created</th><th>config hash</th></tr>")
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>autoinsert trials report</title>

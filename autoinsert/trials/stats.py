@@ -35,8 +35,10 @@ def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, floa
 
 def summarize(results: Iterable[TrialResult]) -> dict[str, Any]:
     """``n``, ``successes``, ``success_rate``, ``wilson95``, ``failure_modes`` (failed trials by mode),
-    ``peak_force_max_n``, ``force_limit_n`` (largest limit seen), ``sim_time_mean_s`` of the successes and
-    ``trial_wall_s`` (the trials' own wall time, summed)."""
+    ``peak_force_max_n``, ``force_limit_n`` (largest limit seen), ``sim_time_mean_s`` of the successes,
+    ``trial_wall_s`` (the trials' own wall time, summed) and ``trials_per_hour_per_core`` (a trial runs on one
+    core for its wall time: what one core of the machines that ran them gives, to size a cluster by; None
+    without trials)."""
     n = succ = 0
     modes: Counter[str] = Counter()
     peak = limit = wall = 0.0
@@ -62,6 +64,7 @@ def summarize(results: Iterable[TrialResult]) -> dict[str, Any]:
         "force_limit_n": limit,
         "sim_time_mean_s": sum(t_ok) / len(t_ok) if t_ok else None,
         "trial_wall_s": wall,
+        "trials_per_hour_per_core": 3600.0 * n / wall if wall > 0 else None,
     }
 
 

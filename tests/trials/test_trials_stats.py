@@ -50,8 +50,10 @@ def test_summary_counts_failed_trials_by_mode():
     assert s["failure_modes"] == {"jammed": 2, "timeout": 1}
     assert s["wilson95"] == list(wilson_interval(2, 5))
     assert s["peak_force_max_n"] == 620.0 and s["force_limit_n"] == 500.0 and s["sim_time_mean_s"] == 6.0
+    assert s["trials_per_hour_per_core"] == pytest.approx(3600 * 5 / 0.05)  # 0.01 s of wall time each
     empty = summarize([])
     assert empty["n"] == 0 and empty["success_rate"] is None and empty["wilson95"] == [0.0, 1.0]
+    assert empty["trials_per_hour_per_core"] is None
 
 
 def test_binned_success():

@@ -1,5 +1,6 @@
 """The VME backend against the register-level emulator: a move through the registers, the budget, every fault."""
 
+import contextlib
 import time
 
 import numpy as np
@@ -319,43 +320,43 @@ def test_count_still_mid_copy_after_the_rereads_fails_safe():
             robot.shutdown()
 
 
-def test_missed_deadline_with_open_valves_fails_safe():
+@contextlib.contextmanager
+def _real_time_robot():
+    """An emulator and an active robot on its real-time loop (10 ms), after its first read."""
     with _emulator() as srv:
-        robot = open_robot(srv.url)  # the real-time loop, 10 ms
+        robot = open_robot(srv.url)
         robot.configure()
         robot.activate()
         try:
             robot.read()
-            time.sleep(0.05)  # a pause with the valves closed: counted, not a fault
-            assert not robot.read().faults and robot.benign_misses == 1
-            robot.write(ValveCommand((0.3,) * 6))
-            assert not robot.read().faults
-            robot.write(ValveCommand((0.3,) * 6))
-            time.sleep(0.03)  # the loop stalls with the valves open
-            s = robot.read()
-            _assert_failed_safe(srv, robot, s, "deadline_miss")
-            assert robot.report()["deadline_misses"] >= 2
+            yield srv, robot
         finally:
             robot.shutdown()
+
+
+def test_missed_deadline_with_open_valves_fails_safe():
+    with _real_time_robot() as (srv, robot):
+        time.sleep(0.05)  # a pause with the valves closed: counted, not a fault
+        assert not robot.read().faults and robot.benign_misses == 1
+        robot.write(ValveCommand((0.3,) * 6))
+        assert not robot.read().faults
+        robot.write(ValveCommand((0.3,) * 6))
+        time.sleep(0.03)  # the loop stalls with the valves open
+        s = robot.read()
+        _assert_failed_safe(srv, robot, s, "deadline_miss")
+        assert robot.report()["deadline_misses"] >= 2
 
 
 def test_overrun_whose_write_lands_after_the_next_release_fails_safe():
     """The tick's computation overruns: its write lands after the next release, so the stale command that was in
     effect then (the one before, valves open) ran through the missed deadline: a fault, not a benign miss."""
-    with _emulator() as srv:
-        robot = open_robot(srv.url)  # the real-time loop, 10 ms
-        robot.configure()
-        robot.activate()
-        try:
-            robot.read()
-            robot.write(ValveCommand((0.3,) * 6))
-            assert not robot.read().faults
-            time.sleep(0.025)  # the controller's computation overruns by one and a half periods
-            robot.write(ValveCommand((0.3,) * 6))
-            s = robot.read()
-            _assert_failed_safe(srv, robot, s, "deadline_miss")
-        finally:
-            robot.shutdown()
+    with _real_time_robot() as (srv, robot):
+        robot.write(ValveCommand((0.3,) * 6))
+        assert not robot.read().faults
+        time.sleep(0.025)  # the controller's computation overruns by one and a half periods
+        robot.write(ValveCommand((0.3,) * 6))
+        s = robot.read()
+        _assert_failed_safe(srv, robot, s, "deadline_miss")
 
 
 def test_configure_recovers_from_a_fault(rig):
