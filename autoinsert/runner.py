@@ -21,6 +21,7 @@ import py_trees
 from py_trees.common import Status
 
 from . import backends
+from .blas import one_blas_thread
 from .faults import FaultSpec, judge_fault
 from .fixture import ReceptacleGeometry, SeatCheck
 from .robot.arm import CartesianArm
@@ -173,7 +174,7 @@ def simulate(tree: str, sim: str, receptacle: ReceptacleGeometry, params: Insert
              seed: int = 0, observers: tuple[TickObserver, ...] = (),
              fault: FaultSpec | None = None) -> InsertionOutcome:
     """Open the simulated backend ``sim`` (:mod:`autoinsert.backends`) around the true ``receptacle`` and run
-    ``tree`` on it.
+    ``tree`` on it, on one BLAS thread (:mod:`autoinsert.blas`: the same numbers in any process).
 
     ``params`` None: that backend's defaults (:func:`autoinsert.backends.tree_params`). ``fault``: one to
     inject (:mod:`autoinsert.faults`); the outcome's ``fault`` is then its record.
@@ -183,7 +184,7 @@ def simulate(tree: str, sim: str, receptacle: ReceptacleGeometry, params: Insert
     if params is None:
         params = backends.tree_params(sim)
     options = {} if fault is None else {"fault": fault}
-    with backends.open_world(sim, receptacle, seed=seed, **options) as world:
+    with one_blas_thread(), backends.open_world(sim, receptacle, seed=seed, **options) as world:
         if world.truth is not None:
             for obs in observers:  # trace recorders may record the true plate pose (evaluation only)
                 getattr(obs, "bind_truth", lambda truth: None)(world.truth)

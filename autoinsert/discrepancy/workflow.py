@@ -39,7 +39,7 @@ import numpy as np
 
 from ..measurement_logs import PoseLog, WrenchLog
 from ..robot.model import NominalModel, default_model
-from ._blas import one_blas_thread
+from ..blas import one_blas_thread
 from .locate import Feature, channel_summary, locate, mean_summary
 from .overlay import EFFECTS, Effect, Overlay, effect_label
 from .problems import PLAUSIBLE, Key, PoseProblem, _Problem, make_problem
