@@ -33,38 +33,13 @@ import sqlite3
 import subprocess
 import sys
 import tempfile
-import textwrap
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-DOUBLE = f"{ROOT / 'tests' / 'trials' / 'doubles.py'}:scripted_trial"
-
-_LAUNCHER = textwrap.dedent("""
-    import os, sys, time
-    if __name__ == "__main__":  # the pool's spawned workers import this file too
-        go = sys.argv[1]
-        from autoinsert import cli
-        open(f"{go}.{os.getpid()}.ready", "w").close()
-        while not os.path.exists(go):
-            time.sleep(0.002)
-        sys.exit(cli.main(sys.argv[2:]))
-""")
-
-
-def argv(db: Path, n: int, *, seed: int = 5, sleep_s: float = 0.002, workers: int = 1) -> list[str]:
-    return ["trials", "exploratory", "--n", str(n), "--workers", str(workers), "--trial", DOUBLE, "--seed", str(seed),
-            "--config", f'{{"sleep_s": {sleep_s}}}', "--store", str(db), "--no-progress"]
-
-
-def start(work: Path, args: list[str], go: Path) -> subprocess.Popen:
-    script = work / "launch.py"
-    if not script.exists():
-        script.write_text(_LAUNCHER)
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
-    return subprocess.Popen([sys.executable, str(script), str(go), *args], cwd=work, env=env, start_new_session=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
+sys.path.insert(0, str(ROOT / "tests" / "trials"))
+from trials_helpers import start_cli as start  # noqa: E402  (the suite's launcher of separate campaign processes)
+from trials_helpers import trials_argv as argv  # noqa: E402
 
 def wait_ready(work: Path, go: Path, procs: list[subprocess.Popen]) -> None:
     deadline = time.monotonic() + 120

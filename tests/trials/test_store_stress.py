@@ -21,14 +21,12 @@ import os
 import signal
 import sqlite3
 import subprocess
-import sys
-import textwrap
 import threading
 import time
 from pathlib import Path
 
 import pytest
-from trials_helpers import DOUBLE, make_cfg, outcomes
+from trials_helpers import expected, make_cfg, outcomes, start_cli, trials_argv
 
 from autoinsert import cli
 from autoinsert.trials import store as store_mod
@@ -37,8 +35,6 @@ from autoinsert.trials.spec import AXES, TrialResult, TrialSpec
 from autoinsert.trials.store import (SCHEMA_VERSION, StoreError, StoreFullError, TrialStore, check_store)
 from autoinsert.trials.worker import run_one
 
-HERE = Path(__file__).resolve().parent
-ROOT = HERE.parents[1]
 
 # -- helpers -----------------------------------------------------------------------------------------------
 
@@ -138,48 +134,9 @@ def raw_rows(db: Path) -> dict[tuple[int, int, int], tuple]:
     return out
 
 
-def expected(cfg) -> dict[tuple[int, int], tuple]:
-    out = {}
-    for k, _ in enumerate(cfg.points()):
-        for i in range(cfg.n):
-            spec = cfg.spec(k, i)
-            out[(k, i)] = (spec.seed, spec.misalign, run_one(cfg.trial_fn, spec)[0].outcome())
-    return out
-
-
-def trials_argv(db: Path, n: int, *, seed: int = 5, sleep_s: float = 0.002, workers: int = 1) -> list[str]:
-    return ["trials", "exploratory", "--n", str(n), "--workers", str(workers), "--trial", DOUBLE,
-            "--seed", str(seed), "--config", f'{{"sleep_s": {sleep_s}}}', "--store", str(db), "--no-progress"]
-
-
 def cli_cfg(n: int, *, seed: int = 5, sleep_s: float = 0.002):
     """The configuration :func:`trials_argv` describes (same campaign, same hash)."""
     return make_cfg(n=n, seed=seed, sleep_s=sleep_s)
-
-
-_LAUNCHER = textwrap.dedent("""
-    import os, sys, time
-    if __name__ == "__main__":  # the pool's spawned workers import this file too
-        go = sys.argv[1]
-        from autoinsert import cli  # imported before the start line, so both start together
-        open(f"{go}.{os.getpid()}.ready", "w").close()
-        while not os.path.exists(go):
-            time.sleep(0.002)
-        sys.exit(cli.main(sys.argv[2:]))
-""")
-
-
-def start_cli(tmp_path: Path, argv: list[str], go: Path | None = None) -> subprocess.Popen:
-    """``autoinsert <argv>`` in a new process (and session), started once ``go`` exists."""
-    script = tmp_path / "launch.py"
-    if not script.exists():
-        script.write_text(_LAUNCHER)
-    go = go if go is not None else tmp_path / "go-now"
-    if go.name == "go-now":
-        go.touch()
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
-    return subprocess.Popen([sys.executable, str(script), str(go), *argv], cwd=tmp_path, env=env,
-                            start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def finish(proc: subprocess.Popen, timeout: float = 60) -> tuple[int, str, str]:

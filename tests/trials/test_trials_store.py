@@ -12,22 +12,11 @@ import time
 from pathlib import Path
 
 import pytest
-from trials_helpers import FAULTY, make_cfg, outcomes
+from trials_helpers import FAULTY, expected, make_cfg, outcomes
 
 from autoinsert.trials.campaign import run_campaign
 from autoinsert.trials.executors import CampaignError
 from autoinsert.trials.store import SCHEMA_VERSION, StoreError, TrialStore, check_store
-from autoinsert.trials.worker import run_one
-
-
-def _expected(cfg):
-    """What every trial of the campaign must give, computed here, one by one."""
-    out = {}
-    for k, _ in enumerate(cfg.points()):
-        for i in range(cfg.n):
-            spec = cfg.spec(k, i)
-            out[(k, i)] = (spec.seed, spec.misalign, run_one(cfg.trial_fn, spec)[0].outcome())
-    return out
 
 
 def _rows(path):
@@ -64,7 +53,7 @@ def test_rerunning_resumes_and_extends_without_duplicates(tmp_path):
     assert (third.ran, third.skipped, third.summary["n"]) == (0, 100, 100) and third.executor == ""
     rows = _rows(db)
     assert len(rows) == len(set(rows)) == 100
-    assert outcomes(db) == _expected(cfg)
+    assert outcomes(db) == expected(cfg)
     assert second.summary == third.summary
 
 
@@ -109,7 +98,7 @@ def test_a_sigkilled_campaign_loses_no_finished_trial(tmp_path):
     assert resumed.skipped == len(after) and resumed.ran == 150 - len(after)
     rows = _rows(db)
     assert len(rows) == len(set(rows)) == 150
-    assert outcomes(db) == _expected(cfg)
+    assert outcomes(db) == expected(cfg)
 
 
 def test_ctrl_c_stops_cleanly_with_what_is_done_saved(tmp_path):
@@ -130,7 +119,7 @@ def test_ctrl_c_stops_cleanly_with_what_is_done_saved(tmp_path):
     assert signal.getsignal(signal.SIGINT) is before  # handler restored
     rest = run_campaign(cfg, db, workers=2, progress=False)
     assert rest.complete and rest.ran == 200 - stored
-    assert outcomes(db) == _expected(cfg)
+    assert outcomes(db) == expected(cfg)
 
 
 def test_a_raising_trial_is_a_fault_and_can_be_retried(tmp_path, monkeypatch):

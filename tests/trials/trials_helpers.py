@@ -1,13 +1,19 @@
-"""Shared helpers of the campaign tests: the scripted double by path, small campaign configs, stored outcomes."""
+"""Shared helpers of the campaign tests (and of benchmarks/store_stress.py): the scripted double by path, small
+campaign configs, stored and expected outcomes, campaigns started as separate processes."""
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+import textwrap
 from pathlib import Path
 
 from autoinsert.trials.campaign import CampaignConfig
 from autoinsert.trials.spec import Misalignment, parse_misalign
 
 HERE = Path(__file__).resolve().parent
+ROOT = HERE.parents[1]
 DOUBLE = f"{HERE / 'doubles.py'}:scripted_trial"
 FAULTY = f"{HERE / 'doubles.py'}:faulty_trial"
 
@@ -27,3 +33,48 @@ def outcomes(store_path, campaign_id=None) -> dict[tuple[int, int], tuple]:
     with TrialStore.open(store_path, readonly=True) as st:
         cid = campaign_id if campaign_id is not None else st.campaigns()[-1].id
         return {(r.point, r.trial_index): (r.spec.seed, r.spec.misalign, r.result.outcome()) for r in st.trials(cid)}
+
+
+def expected(cfg: CampaignConfig) -> dict[tuple[int, int], tuple]:
+    """What every trial of the campaign must give, computed here, one by one: (point, index) -> (seed,
+    misalignment, outcome)."""
+    from autoinsert.trials.worker import run_one
+
+    out = {}
+    for k, _ in enumerate(cfg.points()):
+        for i in range(cfg.n):
+            spec = cfg.spec(k, i)
+            out[(k, i)] = (spec.seed, spec.misalign, run_one(cfg.trial_fn, spec)[0].outcome())
+    return out
+
+
+def trials_argv(db: Path, n: int, *, seed: int = 5, sleep_s: float = 0.002, workers: int = 1) -> list[str]:
+    """``autoinsert trials`` of the scripted double into ``db`` (the same campaign as ``make_cfg`` with these)."""
+    return ["trials", "exploratory", "--n", str(n), "--workers", str(workers), "--trial", DOUBLE,
+            "--seed", str(seed), "--config", f'{{"sleep_s": {sleep_s}}}', "--store", str(db), "--no-progress"]
+
+
+_LAUNCHER = textwrap.dedent("""
+    import os, sys, time
+    if __name__ == "__main__":  # the pool's spawned workers import this file too
+        go = sys.argv[1]
+        from autoinsert import cli  # imported before the start line, so both start together
+        open(f"{go}.{os.getpid()}.ready", "w").close()
+        while not os.path.exists(go):
+            time.sleep(0.002)
+        sys.exit(cli.main(sys.argv[2:]))
+""")
+
+
+def start_cli(work: Path, argv: list[str], go: Path | None = None) -> subprocess.Popen:
+    """``autoinsert <argv>`` in a new process (and session) in ``work``, started once ``go`` exists (None: at
+    once); it leaves ``<go>.<pid>.ready`` when it has imported the CLI."""
+    script = work / "launch.py"
+    if not script.exists():
+        script.write_text(_LAUNCHER)
+    go = go if go is not None else work / "go-now"
+    if go.name == "go-now":
+        go.touch()
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    return subprocess.Popen([sys.executable, str(script), str(go), *argv], cwd=work, env=env,
+                            start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
