@@ -39,6 +39,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests" / "trials"))
 from trials_helpers import start_cli as start  # noqa: E402  (the suite's launcher of separate campaign processes)
+from trials_helpers import page_limited_open  # noqa: E402
 from trials_helpers import trials_argv as argv  # noqa: E402
 
 def wait_ready(work: Path, go: Path, procs: list[subprocess.Popen]) -> None:
@@ -138,23 +139,6 @@ def two_writers(work: Path, n: int, seeds: tuple[int, int], name: str) -> dict:
     return out
 
 
-def _limited_open(extra_pages: int):
-    from autoinsert.trials.store import TrialStore
-
-    real = TrialStore.open.__func__
-    limits: list[int] = []
-
-    def open_limited(cls, path, *, readonly=False, project_version=""):
-        st = real(cls, path, readonly=readonly, project_version=project_version)
-        if not readonly:
-            pages = st._con.execute("PRAGMA page_count").fetchone()[0]
-            limit = limits[0] if limits else pages + extra_pages
-            limits.append(st._con.execute(f"PRAGMA max_page_count = {limit}").fetchone()[0])
-        return st
-
-    return real, classmethod(open_limited)
-
-
 def run_cli(args: list[str]) -> tuple[int, str]:
     from autoinsert import cli
 
@@ -168,12 +152,12 @@ def enospc_max_page_count(work: Path, n: int) -> dict:
     from autoinsert.trials.store import TrialStore
 
     db = work / "full.db"
-    real, limited = _limited_open(extra_pages=10)
-    TrialStore.open = limited
+    real = TrialStore.__dict__["open"]  # the classmethod itself, put back as it was
+    TrialStore.open, _ = page_limited_open(extra_pages=10)
     try:
         rc_full, err = run_cli(argv(db, n, sleep_s=0.0))
     finally:
-        TrialStore.open = classmethod(real)
+        TrialStore.open = real
     kept = {(r[1], r[2], r[3]): r for r in rows(db)}
     rc_resume, err2 = run_cli(argv(db, n, sleep_s=0.0))
     expected = {(1, 0, i) for i in range(n)}

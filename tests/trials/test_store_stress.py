@@ -26,7 +26,7 @@ import time
 from pathlib import Path
 
 import pytest
-from trials_helpers import expected, make_cfg, outcomes, start_cli, trials_argv
+from trials_helpers import expected, make_cfg, outcomes, page_limited_open, start_cli, trials_argv
 
 from autoinsert import cli
 from autoinsert.trials import store as store_mod
@@ -150,21 +150,9 @@ def finish(proc: subprocess.Popen, timeout: float = 60) -> tuple[int, str, str]:
 
 
 def limit_pages(monkeypatch, extra_pages: int) -> list[int]:
-    """Every store opened to write gets ``PRAGMA max_page_count``: the first its size + ``extra_pages``, the
-    next ones the same (the disk stays as full): SQLite then refuses to grow it with SQLITE_FULL, "database or
-    disk is full", as on a full disk. Returns the limits."""
-    real = TrialStore.open.__func__  # type: ignore[attr-defined]
-    limits: list[int] = []
-
-    def open_limited(cls, path, *, readonly=False, project_version=""):
-        st = real(cls, path, readonly=readonly, project_version=project_version)
-        if not readonly:
-            pages = st._con.execute("PRAGMA page_count").fetchone()[0]
-            limit = limits[0] if limits else pages + extra_pages
-            limits.append(st._con.execute(f"PRAGMA max_page_count = {limit}").fetchone()[0])
-        return st
-
-    monkeypatch.setattr(TrialStore, "open", classmethod(open_limited))
+    """Every store opened to write is as on a full disk (:func:`trials_helpers.page_limited_open`); the limits."""
+    limited, limits = page_limited_open(extra_pages)
+    monkeypatch.setattr(TrialStore, "open", limited)
     return limits
 
 

@@ -78,3 +78,23 @@ def start_cli(work: Path, argv: list[str], go: Path | None = None) -> subprocess
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
     return subprocess.Popen([sys.executable, str(script), str(go), *argv], cwd=work, env=env,
                             start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def page_limited_open(extra_pages: int) -> tuple[classmethod, list[int]]:
+    """A ``TrialStore.open`` under which every store opened to write gets ``PRAGMA max_page_count``: the first its
+    size + ``extra_pages``, the next ones the same (the disk stays as full). SQLite then refuses to grow it with
+    SQLITE_FULL, "database or disk is full", as on a full disk. Also the list the limits set go to."""
+    from autoinsert.trials.store import TrialStore
+
+    real = TrialStore.open.__func__  # type: ignore[attr-defined]
+    limits: list[int] = []
+
+    def open_limited(cls, path, *, readonly=False, project_version=""):
+        st = real(cls, path, readonly=readonly, project_version=project_version)
+        if not readonly:
+            pages = st._con.execute("PRAGMA page_count").fetchone()[0]
+            limit = limits[0] if limits else pages + extra_pages
+            limits.append(st._con.execute(f"PRAGMA max_page_count = {limit}").fetchone()[0])
+        return st
+
+    return classmethod(open_limited), limits
