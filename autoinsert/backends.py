@@ -201,7 +201,8 @@ register(BackendSpec(
     description="the pybullet testbed of the thesis' fixture: hydraulic joints with friction, 12-bit resolvers",
     entry_points={"world": "sims.testbed_arm:open_world", "commands": "sims.commands:add_commands",
                   "calibrate_wrist": "sims.wrist_experiment:calibrate_wrist"},
-    variants={"pybullet16": {"resolver_bits": 16}},
+    variants={"pybullet16": {"resolver_bits": 16}, "pybullet_compliant": {"structure": "compliant"},
+              "pybullet16_compliant": {"resolver_bits": 16, "structure": "compliant"}},
 ))
 register(BackendSpec(
     name="emulator",

@@ -332,7 +332,8 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run one insertion on a simulator")
     run.add_argument("tree", help="tree name (exploratory, direct, compliant) or a BehaviorTree.CPP v4 XML file (Groot2)")
     run.add_argument("--sim", choices=backends.sim_names(), default="kinematic",
-                     help="simulated backend (pybullet16: the testbed with 16-bit resolvers)")
+                     help="simulated backend (pybullet16: the testbed with 16-bit resolvers; *_compliant: with "
+                          "the arm's structural compliance; `autoinsert backends` describes them)")
     run.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
     run.add_argument("--clearance-mm", type=_finite, default=1.0, help="total clearance per axis [mm]")
     run.add_argument("--misalign", type=_misalign, default=(0.0,) * 6, metavar="DX,DY,DZ,DROLL,DPITCH,DYAW",

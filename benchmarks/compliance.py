@@ -24,7 +24,7 @@ Targets (issue 13): mean within 10 N of 50 N, peak under 150 N over 10 s;
 a plate 3 mrad out of level ends flush to 0.5 mrad with a push under 200 N.
 
     python benchmarks/compliance.py [--seeds 3] [--tilt-mrad 3] [--hold-s 10] [--resolver-bits 12|16]
-                                    [--law hold|admittance] [--json]
+                                    [--law hold|admittance] [--structure rigid|compliant] [--json]
 """
 
 from __future__ import annotations
@@ -58,11 +58,11 @@ PRESS = PRESS_HOLD
 
 
 def one(seed: int, axis: int, tilt_rad: float, hold_s: float, resolver_bits: int = 12,
-        press: Compliance | None = None) -> dict:
+        press: Compliance | None = None, structure: str = "rigid") -> dict:
     from sims.testbed_arm import testbed_arm
 
     rec = ReceptacleGeometry(clearance_m=-0.004)
-    with testbed_arm(rec, seed=seed, resolver_bits=resolver_bits) as (arm, _judge):
+    with testbed_arm(rec, seed=seed, resolver_bits=resolver_bits, structure=structure) as (arm, _judge):
         tb = arm.robot
         s = arm.start()
         rot = np.zeros(3)
@@ -115,14 +115,16 @@ def main() -> None:
                     help="the testbed's resolvers (12 as shipped, 16 the thesis' upgrade)")
     ap.add_argument("--law", choices=tuple(LAWS), default="hold",
                     help="hold: creep to the push, then hold it in its band (default); admittance: the plain one")
+    ap.add_argument("--structure", choices=("rigid", "compliant"), default="rigid",
+                    help="the testbed's structure (sims.testbed_arm.STRUCTURES)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    rows = [one(seed, axis, args.tilt_mrad * 1e-3, args.hold_s, args.resolver_bits, LAWS[args.law])
+    rows = [one(seed, axis, args.tilt_mrad * 1e-3, args.hold_s, args.resolver_bits, LAWS[args.law], args.structure)
             for axis in (0, 1) for seed in range(args.seeds)]
     flush = [max(abs(v) for v in r["end_tilt_mrad"]) for r in rows]
     summary = {
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
-        "resolver_bits": args.resolver_bits, "law": args.law,
+        "resolver_bits": args.resolver_bits, "law": args.law, "structure": args.structure,
         "push_mean_n": [r["push_mean_n"] for r in rows], "push_peak_n": [r["push_peak_n"] for r in rows],
         "hold_target_met": all(abs(r["push_mean_n"] - PUSH_N) <= 10 and r["push_peak_n"] < 150 for r in rows),
         "end_tilt_max_mrad": [round(f, 2) for f in flush],

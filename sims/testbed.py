@@ -31,10 +31,11 @@ from autoinsert.robot.interface import Lifecycle, LifecycleMachine, RobotState, 
 from autoinsert.robot.kinematics import Kinematics, check_joint_vector
 from autoinsert.robot.model import ModelError, NominalModel, default_model
 from autoinsert.robot.monitors import ADC_FULL_SCALE_V
-from autoinsert.robot.urdf import PAYLOAD_LINK, PYBULLET_FRAME_MASS_KG, Box, PayloadBody, urdf_from_model
+from autoinsert.robot.urdf import DEFLECTION_JOINTS, PAYLOAD_LINK, PYBULLET_FRAME_MASS_KG, Box, PayloadBody, urdf_from_model
 
 from .hydraulics import SERVOVALVE_MAX_A, FrictionParams, HydraulicParams, default_friction
 from .sensors import BaseSensorNoise, WristBridgeModel, quantize_resolver
+from .structure import StructureParams, deflection_torques, lumped_stiffness, modal_damping, payload_load
 from .true_arm import ArmErrors, resolver_reading, true_model
 
 __all__ = [
@@ -99,6 +100,8 @@ class TestbedConfig:
     errors: ArmErrors = field(default_factory=ArmErrors.testbed_default)
     hydraulics: HydraulicParams = field(default_factory=HydraulicParams)
     friction: FrictionParams | None = None
+    # the arm's structural compliance, lumped at the grip (sims/structure.py); None: rigid links
+    structure: StructureParams | None = None
     physics: PhysicsParams = field(default_factory=PhysicsParams)
     base_noise: BaseSensorNoise = field(default_factory=BaseSensorNoise)
     wrist_seed: int = 7
@@ -114,6 +117,12 @@ class TestbedConfig:
                 check_joint_vector(self.model, np.asarray(self.q0_rad, dtype=float))
             except ValueError as exc:
                 raise ModelError(f"TestbedConfig.q0_rad: {exc}") from None
+        if self.structure is not None and any(c <= 0 for c in self.errors.joint_compliance_rad_per_nm[1:4]):
+            raise ModelError(
+                "TestbedConfig.structure: the lumped structure's stiffness comes from the pitch joints' compliance, "
+                f"but errors.joint_compliance_rad_per_nm is {self.errors.joint_compliance_rad_per_nm!r} (joints 2-4 "
+                "must be > 0)"
+            )
         period = self.model.period_s / self.physics.time_step_s
         if abs(period - round(period)) > 1e-6:
             raise ModelError(
@@ -157,6 +166,7 @@ class PybulletTestbed(LifecycleMachine):
         self._true = true_model(self.model, cfg.errors)
         self._payload = payload_for(cfg.payload, self.model)
         self._truth_kin = Kinematics(self._true, self._payload)
+        self._arm_kin = Kinematics(self._true, None)  # the links alone, for a payload on the compliant structure
         self._rng = np.random.default_rng(cfg.seed) if cfg.noise else None
         self._wrist = WristBridgeModel.make(self.model.wrist_noise.mean, self.model.wrist_noise.stddev, cfg.wrist_seed)
         self._friction = cfg.friction or default_friction(self.model)
@@ -193,6 +203,7 @@ class PybulletTestbed(LifecycleMachine):
         self._t = 0.0
         self._prev_v = np.zeros(6)
         self._lock_q: list[float] | None = None
+        self._external: tuple[list[float], np.ndarray | None] | None = None
         self._sense()
 
     def _on_activate(self) -> None:
@@ -222,7 +233,9 @@ class PybulletTestbed(LifecycleMachine):
             contactERP=phys.contact_erp,
             physicsClientId=c,
         )
-        text = urdf_from_model(self._true, self._payload, frame_mass_kg=PYBULLET_FRAME_MASS_KG)
+        compliant = self.config.structure is not None and self._payload is not None and self._payload.mass_kg > 0
+        text = urdf_from_model(self._true, self._payload, frame_mass_kg=PYBULLET_FRAME_MASS_KG,
+                               compliant_payload=compliant)
         fd, path = tempfile.mkstemp(suffix=".urdf", prefix="titan2_")
         try:
             with os.fdopen(fd, "w") as fh:
@@ -234,6 +247,11 @@ class PybulletTestbed(LifecycleMachine):
             os.unlink(path)
         names = {pb.getJointInfo(self._arm, j, physicsClientId=c)[12].decode(): j for j in range(pb.getNumJoints(self._arm, physicsClientId=c))}
         self._joints = [names[j.name] for j in self.model.joints]
+        self._payload_inertia: np.ndarray | None = None
+        self._deflect = [names[f"{n}_link"] for n in DEFLECTION_JOINTS] if compliant else []  # by child link
+        if self._deflect:  # passive: pybullet's default velocity motors off, the structure drives them
+            pb.setJointMotorControlArray(self._arm, self._deflect, pb.VELOCITY_CONTROL, forces=[0.0] * len(self._deflect),
+                                         physicsClientId=c)
         self._link = names
         for j in range(-1, pb.getNumJoints(self._arm, physicsClientId=c)):
             pb.changeDynamics(self._arm, j, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0, physicsClientId=c)
@@ -269,6 +287,8 @@ class PybulletTestbed(LifecycleMachine):
         self._hold_sent = None  # give the friction motors their forces again at the next powered step
         for j, qi in zip(self._joints, q):
             pb.resetJointState(self._arm, j, float(qi), 0.0, physicsClientId=self._client)
+        for j in self._deflect:  # the structure unloaded but for the payload's weight, which it carries undeflected
+            pb.resetJointState(self._arm, j, 0.0, 0.0, physicsClientId=self._client)
 
     def ready_pose(self) -> np.ndarray:
         """Joint angles (true arm) that hold the plate 60 mm above its seated pose, or a folded pose."""
@@ -321,6 +341,20 @@ class PybulletTestbed(LifecycleMachine):
         self._joint_consts = [(b * r, wmax * r, tmax * f, visc, stiction, coulomb)
                               for b, wmax, tmax, visc, stiction, coulomb in self._joint_consts_nominal]
 
+    def push_payload(self, force_world_n: np.ndarray | None, point_world_m: np.ndarray | None = None) -> None:
+        """Simulator-only: an external force [N, base axes] on the payload at ``point_world_m`` (default its
+        origin) in every physics step from now on, until called with None (for measuring the arm's stiffness)."""
+        if force_world_n is None:
+            self._external = None
+            return
+        if self._payload_link is None:
+            raise ValueError("push_payload: this testbed has no payload")
+        f = np.asarray(force_world_n, dtype=float)
+        if f.shape != (3,) or not np.all(np.isfinite(f)):
+            raise ValueError(f"push_payload: expected a finite 3-vector force, got {force_world_n!r}")
+        point = None if point_world_m is None else np.asarray(point_world_m, dtype=float)
+        self._external = (f.tolist(), point)
+
     def wrist_bridge_map(self) -> np.ndarray:
         """Simulator-only: the hidden 8x6 map from sensor-frame wrench to bridge volts (for injecting faults)."""
         return np.asarray(self._wrist._bridge_map)
@@ -363,8 +397,24 @@ class PybulletTestbed(LifecycleMachine):
                 arm, js, pb.POSITION_CONTROL, targetPositions=self._lock_q, targetVelocities=self._zeros,
                 forces=self._tmax.tolist(), physicsClientId=c,
             )
+        if self._deflect:
+            self._drive_structure()
+        if self._external is not None:
+            force, point = self._external
+            if point is None:
+                point = pb.getLinkState(arm, self._payload_link, physicsClientId=c)[4]
+            pb.applyExternalForce(arm, self._payload_link, force, list(point), pb.WORLD_FRAME, physicsClientId=c)
         self._prev_v = [st[1] for st in states]
         pb.stepSimulation(physicsClientId=c)
+
+    def _drive_structure(self) -> None:
+        """The lumped structure's spring and damping on the deflection joints (sims/structure.py)."""
+        c, arm = self._client, self._arm
+        states = pb.getJointStates(arm, self._deflect, physicsClientId=c)
+        q = np.array([st[0] for st in states])
+        v = np.array([st[1] for st in states])
+        tau = deflection_torques(q, v, self._stiffness, self._damping, self._static_load)
+        pb.setJointMotorControlArray(arm, self._deflect, pb.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=c)
 
     def _contacts(self) -> tuple[np.ndarray, tuple[tuple[np.ndarray, np.ndarray, float], ...]]:
         """Contact forces on the payload: points (base frame) and forces acting on the plate."""
@@ -391,19 +441,27 @@ class PybulletTestbed(LifecycleMachine):
             fx, fy, fz = fx + gx, fy + gy, fz + gz
             mx, my, mz = mx + (py * gz - pz * gy), my + (pz * gx - px * gz), mz + (px * gy - py * gx)
         f_world = pin.Force(np.array((fx, fy, fz)), np.array((mx, my, mz)))
-        fext = self._fext
-        fext[6] = o_m6.actInv(f_world)
-        tau = pin.rnea(kin.pin_model, kin.data, q, v, a, fext)
-        # Base sensor: the wrench the arm exerts on its base = -(wrench base -> link 1), at the base origin.
-        w_b = -kin.data.oMi[1].act(kin.data.f[1])
-        base = np.concatenate([w_b.linear, w_b.angular])
+        if self._external is not None:  # a push on the payload loads the arm as a contact does
+            push_n, at = self._external
+            at_m = np.asarray(pb.getLinkState(self._arm, self._payload_link, physicsClientId=c)[4]) if at is None else at
+            f_world = f_world + pin.Force(np.asarray(push_n), _cross(at_m, np.asarray(push_n)))
+        if self._deflect:
+            tau, base, load = self._compliant_loads(q, v, a, f_world)
+        else:
+            fext = self._fext
+            fext[6] = o_m6.actInv(f_world)
+            tau = pin.rnea(kin.pin_model, kin.data, q, v, a, fext)
+            # Base sensor: the wrench the arm exerts on its base = -(wrench base -> link 1), at the base origin.
+            w_b = -kin.data.oMi[1].act(kin.data.f[1])
+            base = np.concatenate([w_b.linear, w_b.angular])
+            load = tau
         wrist = self._wrist_wrench(q, f_world)
         sensed = wrist
         if self.config.wrist_errors is not None:
             bias, rotvec = self.config.wrist_errors
             R = pin.exp3(np.asarray(rotvec, dtype=float))
             sensed = np.concatenate([R.T @ wrist[:3], R.T @ wrist[3:]]) + np.asarray(bias, dtype=float)
-        reading = resolver_reading(q, tau, self._errors_arrays)
+        reading = resolver_reading(q, load, self._errors_arrays)
         q_meas = quantize_resolver(reading, self.model.resolver_counts_per_rev)
         rng = self._rng
         self._last_truth = (q, v, tau, f_world, contacts, wrist)
@@ -415,6 +473,41 @@ class PybulletTestbed(LifecycleMachine):
             wrist_bridges_v=np.clip(self._wrist.bridges(sensed, rng), -ADC_FULL_SCALE_V, ADC_FULL_SCALE_V),  # the ADC's range
             hydraulics_on=self._hydraulics_on,
         )
+
+    def _compliant_loads(self, q: np.ndarray, v: np.ndarray, a: np.ndarray,
+                         f_contact_world: pin.Force) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Joint torques, base wrench and the resolvers' load torques with the payload on the structure's spring.
+
+        The arm carries the payload's weight and the contact through the spring; the payload's own inertia
+        reaches the arm filtered by it and is left out (quasi-static, as the wrist sensor's model). A contact
+        bends the structure (the deflection joints), not the joints the resolvers read, so the resolvers' elastic
+        term sees the weight alone. ``self._truth_kin`` is updated at ``q``.
+        """
+        arm = self._arm_kin
+        o_m6 = self._truth_kin.data.oMi[6]
+        com = self._truth_kin.data.oMf[self._tool_fid].act(self._payload_com)
+        weight = pin.Force(self._payload_weight, _cross(com, self._payload_weight))
+        self._update_structure(q)
+        fext = self._fext
+        fext[6] = o_m6.actInv(weight)
+        load = pin.rnea(arm.pin_model, arm.data, q, v, a, fext).copy()
+        fext[6] = o_m6.actInv(weight + f_contact_world)
+        tau = pin.rnea(arm.pin_model, arm.data, q, v, a, fext)
+        w_b = -arm.data.oMi[1].act(arm.data.f[1])
+        return tau, np.concatenate([w_b.linear, w_b.angular]), load
+
+    def _update_structure(self, q: np.ndarray) -> None:
+        """The structure's stiffness and static load at the arm's pose (once a tick; kin updated at ``q``)."""
+        kin = self._truth_kin
+        J = pin.computeFrameJacobian(kin.pin_model, kin.data, q, self._tool_fid, pin.LOCAL)
+        structure = self.config.structure
+        assert structure is not None and self._payload is not None
+        self._stiffness = lumped_stiffness(J, self._errors_arrays.joint_compliance_rad_per_nm)
+        if self._payload_inertia is None:  # the payload's spatial inertia at the tool origin, tool axes
+            p = self._payload
+            self._payload_inertia = pin.Inertia(p.mass_kg, np.asarray(p.com_m), np.asarray(p.inertia_kgm2)).matrix()
+        self._damping = modal_damping(self._stiffness, self._payload_inertia, structure.damping_ratio)
+        self._static_load = payload_load(kin.data.oMf[self._tool_fid].rotation, self._payload_com, self._payload_weight)
 
     def _wrist_wrench(self, q: np.ndarray, f_contact_world: pin.Force) -> np.ndarray:
         """True wrench the payload exerts on the wrist sensor, sensor axes, about its origin (quasi-static)."""
@@ -454,7 +547,7 @@ class PybulletTestbed(LifecycleMachine):
         plate_pose = None
         rec = self.config.receptacle
         if rec is not None and self._payload is not None and self._payload.name == "plate":
-            plate_pose = self._rec_inv @ tool @ self._plate_in_tool
+            plate_pose = self._rec_inv @ self._payload_pose(tool) @ self._plate_in_tool
         w_tool = pin.SE3(np.eye(3), o_mt.translation).actInv(f_world)
         return SimTruth(
             t_s=self._t,
@@ -467,6 +560,16 @@ class PybulletTestbed(LifecycleMachine):
             contact_points=contacts,
             wrist_wrench=wrist.copy(),
         )
+
+    def _payload_pose(self, tool: np.ndarray) -> np.ndarray:
+        """The payload frame in the base: the tool's, deflected by the structure if it is compliant."""
+        if not self._deflect:
+            return tool
+        pos, orn = pb.getLinkState(self._arm, self._payload_link, physicsClientId=self._client)[4:6]
+        T = np.eye(4)
+        T[:3, :3] = np.reshape(pb.getMatrixFromQuaternion(orn), (3, 3))
+        T[:3, 3] = pos
+        return T
 
     def __enter__(self) -> "PybulletTestbed":
         return self

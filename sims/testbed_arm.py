@@ -31,6 +31,7 @@ from autoinsert.robot.sensed_arm import SensedArm
 from .accuracy import absolute_accuracy
 from .faults import FaultyRobot
 from .kinematic import hover_pose
+from .structure import StructureParams
 from .testbed import PybulletTestbed, TestbedConfig, payload_for
 from .true_arm import true_model
 
@@ -43,6 +44,17 @@ def default_wrist_calibration() -> WristCalibration:
 
 
 RESOLVER_BITS = (12, 16)  # the Titan II's converters, and the thesis' proposed upgrade
+
+#: the testbed's structure by name: ``rigid`` links (pybullet's contact stiffness), or the arm's
+#: ``compliant`` structure lumped at the grip (sims/structure.py)
+STRUCTURES: dict[str, StructureParams | None] = {"rigid": None, "compliant": StructureParams()}
+
+
+def structure_params(name: str) -> StructureParams | None:
+    """The structure called ``name`` (:data:`STRUCTURES`)."""
+    if name not in STRUCTURES:
+        raise ModelError(f"structure: unknown {name!r}; known: {', '.join(STRUCTURES)}")
+    return STRUCTURES[name]
 
 
 def resolver_model(resolver_bits: int = 12) -> NominalModel:
@@ -72,7 +84,7 @@ def start_joints(config: TestbedConfig, receptacle: ReceptacleGeometry) -> tuple
 
 @contextmanager
 def testbed_arm(receptacle: ReceptacleGeometry, *, seed: int = 0, controller: str = "bsc+gec",
-                release_s: float = 1.0, resolver_bits: int = 12,
+                release_s: float = 1.0, resolver_bits: int = 12, structure: str = "rigid",
                 fault: FaultSpec | None = None) -> Iterator[tuple[SensedArm, Callable[[], SeatCheck]]]:
     """A configured, active testbed arm around the true ``receptacle``, and the judge of the result.
 
@@ -80,11 +92,12 @@ def testbed_arm(receptacle: ReceptacleGeometry, *, seed: int = 0, controller: st
     ``release_s``), then checks that the plate is seated. ``resolver_bits``:
     the resolvers' resolution (12 as shipped, 16 the thesis' upgrade); the
     controller knows it, and its GEC is calibrated with those resolvers.
+    ``structure``: a name of :data:`STRUCTURES`.
     ``fault``: one to inject under the robot interface (:class:`sims.faults.FaultyRobot`); its probe is the
     arm's ``robot.probe``.
     """
     model = resolver_model(resolver_bits)
-    base = TestbedConfig(model=model, receptacle=receptacle, seed=seed)
+    base = TestbedConfig(model=model, receptacle=receptacle, seed=seed, structure=structure_params(structure))
     cfg = replace(base, q0_rad=start_joints(base, receptacle))
     tb = PybulletTestbed(cfg)
     tb.configure()
@@ -107,10 +120,10 @@ def testbed_arm(receptacle: ReceptacleGeometry, *, seed: int = 0, controller: st
 
 
 @contextmanager
-def open_world(receptacle: ReceptacleGeometry, *, seed: int = 0, resolver_bits: int = 12,
+def open_world(receptacle: ReceptacleGeometry, *, seed: int = 0, resolver_bits: int = 12, structure: str = "rigid",
                controller: str = "bsc+gec", fault: FaultSpec | None = None) -> Iterator[World]:
     """The pybullet backend's world (registered as ``pybullet``; ``pybullet16`` presets ``resolver_bits=16``):
     :func:`testbed_arm` as a :class:`~autoinsert.backends.World`. Trace recorders get no truth here."""
     with testbed_arm(receptacle, seed=seed, controller=controller, resolver_bits=resolver_bits,
-                     fault=fault) as (arm, judge):
+                     structure=structure, fault=fault) as (arm, judge):
         yield World(arm, judge, probe=getattr(arm.robot, "probe", None))

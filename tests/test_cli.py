@@ -64,11 +64,12 @@ def test_the_registry_lists_four_backends(capsys):
     rows = json.loads(capsys.readouterr().out)
     assert [r["name"] for r in rows] == ["kinematic", "pybullet", "emulator", "vme"]
     assert [r["simulated"] for r in rows] == [True, True, True, False]
-    assert rows[1]["variants"] == {"pybullet16": {"resolver_bits": 16}}
+    assert rows[1]["variants"] == {"pybullet16": {"resolver_bits": 16}, "pybullet_compliant": {"structure": "compliant"},
+                                   "pybullet16_compliant": {"resolver_bits": 16, "structure": "compliant"}}
     with pytest.raises(SystemExit) as exc:
         main(["run", "exploratory", "--sim", "mujoco"])
     assert exc.value.code == 2
-    assert "invalid choice: 'mujoco' (choose from 'kinematic', 'pybullet', 'pybullet16', 'emulator')" in capsys.readouterr().err
+    assert "invalid choice: 'mujoco' (choose from 'kinematic', 'pybullet', 'pybullet16', 'pybullet_compliant', 'pybullet16_compliant', 'emulator')" in capsys.readouterr().err
 
 
 def test_no_module_of_the_package_imports_the_simulators():

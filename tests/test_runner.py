@@ -185,8 +185,8 @@ def test_observers_see_every_tree_tick_in_order(scripted):
 def test_simulate_refuses_an_unknown_simulator_and_lists_the_known_ones():
     with pytest.raises(ValueError) as err:
         simulate("exploratory", "nope", REC)
-    assert str(err.value) == "unknown simulator 'nope'; known: kinematic, pybullet, pybullet16, emulator"
-    with pytest.raises(ValueError, match="unknown simulator 'vme'; known: kinematic, pybullet, pybullet16, emulator"):
+    assert str(err.value) == "unknown simulator 'nope'; known: kinematic, pybullet, pybullet16, pybullet_compliant, pybullet16_compliant, emulator"
+    with pytest.raises(ValueError, match="unknown simulator 'vme'; known: kinematic, pybullet, pybullet16, pybullet_compliant, pybullet16_compliant, emulator"):
         simulate("exploratory", "vme", REC)  # the hardware link is a backend, not a simulator
 
 

@@ -15,12 +15,22 @@ import numpy as np
 
 from .model import ModelError, NominalModel, PayloadSpec
 
-__all__ = ["Box", "PayloadBody", "payload_body", "urdf_from_model", "BASE_LINK", "PAYLOAD_LINK", "PYBULLET_FRAME_MASS_KG"]
+__all__ = [
+    "Box", "PayloadBody", "payload_body", "urdf_from_model", "BASE_LINK", "PAYLOAD_LINK", "PYBULLET_FRAME_MASS_KG",
+    "DEFLECTION_JOINTS", "DEFLECTION_AXES",
+]
 
 BASE_LINK = "base"
 PAYLOAD_LINK = "payload"
 #: mass [kg] given to the fixed frames' links in a URDF for pybullet, which gives a link without an inertial 1 kg
 PYBULLET_FRAME_MASS_KG = 1e-3
+#: the passive joints between the tool frame and a compliant payload: translations along the tool's x and z and
+#: the rotation about its y, at the tool origin (the plane of the arm's parallel pitch joints 2-4 when the wrist's
+#: yaw and roll are near zero); for small deflections, those components of the payload's tool-frame twist
+DEFLECTION_JOINTS = ("deflect_x", "deflect_z", "deflect_ry")
+#: each one's kind and axis (tool frame), and its index in a twist ``[v; w]``
+DEFLECTION_AXES = (("prismatic", "1 0 0", 0), ("prismatic", "0 0 1", 2), ("revolute", "0 1 0", 4))
+_DEFLECTION_LIMIT = {"prismatic": 0.05, "revolute": 0.2}  # [m, rad]: far beyond any elastic deflection
 
 
 @dataclass(frozen=True)
@@ -95,8 +105,26 @@ def _fixed(name: str, parent: str, child: str, xyz: tuple[float, ...], rpy: tupl
     )
 
 
+def _deflection_chain(frame_inertial: str) -> tuple[str, str]:
+    """The passive :data:`DEFLECTION_JOINTS` from ``tool``: the URDF text and the name of the last link, which the
+    payload is fixed to."""
+    parts, parent = [], "tool"
+    for name, (kind, axis, _) in zip(DEFLECTION_JOINTS, DEFLECTION_AXES):
+        limit = _DEFLECTION_LIMIT[kind]
+        link = f"{name}_link"
+        parts.append(f'  <link name="{link}">\n{frame_inertial}  </link>\n')
+        parts.append(
+            f'  <joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{link}"/>'
+            f'<origin xyz="0 0 0" rpy="0 0 0"/><axis xyz="{axis}"/>'
+            f'<limit lower="{_f(-limit)}" upper="{_f(limit)}" effort="1e6" velocity="10"/></joint>\n'
+        )
+        parent = link
+    return "".join(parts), parent
+
+
 def urdf_from_model(
-    model: NominalModel, payload: PayloadBody | None = None, *, visual: bool = False, frame_mass_kg: float = 0.0
+    model: NominalModel, payload: PayloadBody | None = None, *, visual: bool = False, frame_mass_kg: float = 0.0,
+    compliant_payload: bool = False,
 ) -> str:
     """The URDF text of ``model`` with ``payload`` (if any) fixed to the tool frame.
 
@@ -104,6 +132,8 @@ def urdf_from_model(
     pinocchio keeps them as frames and pybullet as links whose state it reports.
     They are massless by default (pinocchio); pybullet gives a link without an
     inertial element 1 kg, so its URDF sets ``frame_mass_kg`` to a negligible mass.
+    ``compliant_payload`` puts the passive :data:`DEFLECTION_JOINTS` between the tool frame and the
+    payload (the testbed's lumped structural compliance drives them as springs; not for pinocchio).
     """
     frame_inertial = ""
     if frame_mass_kg > 0:
@@ -130,6 +160,10 @@ def urdf_from_model(
         inertia = np.asarray(payload.inertia_kgm2, dtype=float)
         body = _inertial(payload.mass_kg, payload.com_m, inertia) + _box_elements(payload.boxes, visual)
         parts.append(f'  <link name="{PAYLOAD_LINK}">\n{body}  </link>\n')
-        parts.append(_fixed(f"{PAYLOAD_LINK}_joint", "tool", PAYLOAD_LINK, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+        holder = "tool"
+        if compliant_payload:
+            chain, holder = _deflection_chain(frame_inertial)
+            parts.append(chain)
+        parts.append(_fixed(f"{PAYLOAD_LINK}_joint", holder, PAYLOAD_LINK, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
     parts.append("</robot>\n")
     return "".join(parts)

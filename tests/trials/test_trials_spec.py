@@ -103,7 +103,7 @@ def _spec(**kw):
 @pytest.mark.parametrize(
     "kw, message",
     [
-        ({"sim": "mujoco"}, "TrialSpec.sim: expected one of kinematic, pybullet, pybullet16, emulator, got 'mujoco'"),
+        ({"sim": "mujoco"}, "TrialSpec.sim: expected one of kinematic, pybullet, pybullet16, pybullet_compliant, pybullet16_compliant, emulator, got 'mujoco'"),
         ({"tree": ""}, "TrialSpec.tree"),
         ({"clearance_m": 0.2}, "TrialSpec.clearance_m: expected 0 to 0.05 m, got 0.2"),
         ({"misalign": (0.0,) * 5}, "TrialSpec.misalign: expected a tuple of 6 numbers"),
