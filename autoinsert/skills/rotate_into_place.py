@@ -160,23 +160,30 @@ class _Lower(_SeatingStep):
         if self.taking_over():
             return Status.RUNNING
         assert self.arm is not None and self.receptacle is not None
-        p = self.params
         P = self.plate_pose()
+        Fz = self.force_B()[2]
         if self.stage == "move":  # back over the seat, moved away from the edge it hung on
             status = self._moving(P)
-            if status is None:
+            if status is None and self._off_the_edge(Fz):
                 self._lowering()
                 return Status.RUNNING
-            return status
-        Fz = self.force_B()[2]
+            return status or Status.RUNNING
         if self._landed_now(P, Fz):
             return self._landed(P)
         z = lowest_z(P, self.receptacle)
         if z < -0.005:
             return self.fail("lost_contact", "lowered past the floor without touching it")
-        speed = p.approach_speed_m_s if z < 0.003 else p.free_speed_m_s  # nothing to meet before the floor
-        self.step(P, np.array([0.0, 0.0, -speed * self.dt]))
+        self.step(P, np.array([0.0, 0.0, -self._descent_speed(z) * self.dt]))
         return Status.RUNNING
+
+    def _descent_speed(self, z: float) -> float:
+        """The lowering's speed with the lowest point ``z`` above the floor: free until 3 mm above it (nothing to
+        meet before the floor)."""
+        return self.params.approach_speed_m_s if z < 0.003 else self.params.free_speed_m_s
+
+    def _off_the_edge(self, Fz: float) -> bool:
+        """May the next descent start, the move back over the seat done (``Fz``: the averaged vertical push)?"""
+        return True
 
     def _where_pushed(self, P: np.ndarray) -> np.ndarray:
         """Where (x, y from the plate centre, believed axes) the rail edge the plate hangs on pushes it: the
@@ -229,6 +236,18 @@ class LowerIntoOpeningByForce(ForceOnly, _Lower):
         p = self.params
         self.armed = self.armed or Fz < 0.5 * p.touch_force_n
         return bool(Fz > (1.0 if self.armed else 3.0) * p.touch_force_n)
+
+    def _descent_speed(self, z: float) -> float:
+        """Slow from 3 mm above the rail tops: the believed plate may be a rail's edge away from the opening, and
+        a landing at the free speed overshoots the arm's lag into a push of a hundred newtons."""
+        assert self.receptacle is not None
+        near = z < self.receptacle.rail_m + 0.003
+        return self.params.approach_speed_m_s if near else self.params.free_speed_m_s
+
+    def _off_the_edge(self, Fz: float) -> bool:
+        """Only once the push on the edge has died: the set-point's move up ends long before the hydraulic arm
+        lets go, and a descent that starts on the old push "lands" at once."""
+        return bool(Fz < 0.5 * self.params.touch_force_n)
 
 
 class _Settle(_SeatingStep):

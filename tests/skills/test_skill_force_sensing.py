@@ -13,11 +13,12 @@ import math
 
 import numpy as np
 import pytest
-from arm_doubles import PlateWorld, StiffArm, belief, run_skill
+from arm_doubles import STD, PlateWorld, StiffArm, belief, failure_mode, run_skill
 from py_trees.common import Status
 
-from autoinsert.skills import InsertionParams, PitchCornerContactByForce, SlideToRailByForce
-from autoinsert.skills.context import edge_heading, extreme_below, points_below, rotation_about
+from autoinsert.robot.arm import ArmSample
+from autoinsert.skills import InsertionParams, LowerIntoOpeningByForce, PitchCornerContactByForce, SlideToRailByForce
+from autoinsert.skills.context import edge_heading, extreme_below, points_below, rotation_about, tool_target
 from autoinsert.trees.phases import square_to_rail
 
 FORCE = InsertionParams(average_window=1, pushed_ticks=2)  # the double has no noise: decide on each reading
@@ -112,3 +113,45 @@ def _lift(h: float) -> np.ndarray:
     T = np.eye(4)
     T[2, 3] = h
     return T
+
+
+class _SlowRelease(StiffArm):
+    """A stiff arm whose push follows its set-point ``lag`` ticks late, as the hydraulic arm lets go of a push
+    long after the position layer's set-point has moved (its ``at_goal`` is the set-point's)."""
+
+    def __init__(self, *args: object, lag: int, **kw: object) -> None:
+        self.lag = lag
+        super().__init__(*args, **kw)
+        self.past = [self.goal.copy()] * (lag + 1)
+
+    def tick(self):
+        self.past = self.past[1:] + [self.goal.copy()]
+        late = self.past[0]
+        self.true_pose = self.push(late @ self.E)
+        self.pose = self.true_pose @ np.linalg.inv(self.E)
+        self.ticks += 1
+        into_B = self.world.B[:3, :3].T @ (self.true_pose[:3, 3] - (late @ self.E)[:3, 3])
+        return ArmSample(self.ticks * self.period_s, self.ticks, self.pose.copy(),
+                         self.world.wrench_B(self.true_pose, self.k * into_B), STD.copy())
+
+
+def test_a_plate_hung_on_a_rail_top_lowers_again_only_once_the_push_has_died():
+    """Landed on the -x rail's top, the step lifts and moves away; the next descent waits for the old push to
+    die, so it does not "land" on it at once and spend its attempts in a few ticks; the second one seats.
+    (The double's wrist reads no moment, so the step tells the side from nothing: it moves +x, away from -x.)"""
+    world = PlateWorld()
+    ox, oy = world.rec.opening_m
+    top = world.rec.rail_m
+
+    def floor(xy: np.ndarray) -> np.ndarray:  # the rail tops outside the opening, the floor inside it
+        return np.where((np.abs(xy[:, 0]) > ox / 2) | (np.abs(xy[:, 1]) > oy / 2), top, 0.0)
+
+    world.floor_and_rails(floor)
+    believed = world.shift_B(world.B, np.array([-0.0008, 0.0, 0.0]))  # the seat believed 0.8 mm towards -x
+    P = np.eye(4)
+    P[2, 3] = top + FORCE.lift_clearance_m
+    arm = _SlowRelease(tool_target(believed, P, world.rec), world.push, world, lag=30)
+    status, _, ticks = run_skill(LowerIntoOpeningByForce(), arm, world, params=FORCE, belief=believed)
+    assert status is Status.SUCCESS, failure_mode()
+    assert world.points(arm.true_pose)[:, 2].min() == pytest.approx(0.0, abs=1e-6)  # on the floor
+    assert world.plate(arm.true_pose)[0, 3] == pytest.approx(0.0002, abs=1e-6)  # 1 mm away from the -x rail
