@@ -73,16 +73,7 @@ def one(seed: int, axis: int, tilt_rad: float, hold_s: float, resolver_bits: int
         for _ in range(200):
             arm.tick()
         start_tilt = _tilt_mrad(tb)
-        readings: list[float] = []
-        down = 0.0
-        while down < 0.08:
-            down += DESCENT_M_PER_TICK
-            low = cmd.copy()
-            low[2, 3] -= down
-            arm.command(low)
-            readings.append(float(arm.tick().wrench_tool[2]))
-            if np.mean(readings[-WINDOW:]) > TOUCH_N:
-                break
+        lower_until_touch(arm, cmd)
         arm.hold()
         arm.comply(press or PRESS)
         wrist, true = [], []
@@ -99,6 +90,22 @@ def one(seed: int, axis: int, tilt_rad: float, hold_s: float, resolver_bits: int
             "push_mean_last_5s_n": round(float(avg[len(avg) // 2:].mean()), 1),
             "true_peak_n": round(max(true), 1), "end_push_n": round(float(avg[-1]), 1),
         }
+
+
+def lower_until_touch(arm: object, cmd: np.ndarray) -> float:
+    """Lower the tool pose ``cmd`` stiffly at 5 mm/s until the wrist's 10-reading average push passes 15 N (or
+    80 mm); returns how far [m] the set-point went down."""
+    readings: list[float] = []
+    down = 0.0
+    while down < 0.08:
+        down += DESCENT_M_PER_TICK
+        low = cmd.copy()
+        low[2, 3] -= down
+        arm.command(low)  # type: ignore[attr-defined]
+        readings.append(float(arm.tick().wrench_tool[2]))  # type: ignore[attr-defined]
+        if np.mean(readings[-WINDOW:]) > TOUCH_N:
+            break
+    return down
 
 
 def _tilt_mrad(tb: object) -> np.ndarray:

@@ -36,11 +36,10 @@ import platform
 
 import numpy as np
 
+from compliance import lower_until_touch  # a sibling script: benchmarks/ is the script's directory
+
 from autoinsert.fixture import ReceptacleGeometry
 
-TOUCH_N = 15.0
-DESCENT_M_PER_TICK = 5e-5  # 5 mm/s
-WINDOW = 10
 SETTLE_S = 1.0  # after the touch, before the first step
 
 
@@ -83,17 +82,7 @@ def one(seed: int, structure: str, steps_mm: tuple[float, ...], hold_s: float, s
         tb = arm.robot
         s = arm.start()
         cmd = s.tool_pose.copy()
-        readings: list[float] = []
-        down = 0.0
-        while down < 0.08:
-            down += DESCENT_M_PER_TICK
-            low = cmd.copy()
-            low[2, 3] -= down
-            arm.command(low)
-            readings.append(float(arm.tick().wrench_tool[2]))
-            if np.mean(readings[-WINDOW:]) > TOUCH_N:
-                break
-        touch_z = cmd[2, 3] - down
+        touch_z = cmd[2, 3] - lower_until_touch(arm, cmd)
         _hold(arm, tb, SETTLE_S)
         rows = []
         for d in steps_mm:
