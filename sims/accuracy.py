@@ -24,7 +24,7 @@ import numpy as np
 from autoinsert.measurement_logs import PoseLog
 from autoinsert.robot.cartesian import PositionLayer
 from autoinsert.robot.gec import GECModel, fit_gec
-from autoinsert.robot.bsc import BaseSensorControl
+from autoinsert.robot.bsc import BaseSensorControl, BSCGains
 from autoinsert.robot.ik import rpy_matrix
 from autoinsert.robot.interface import RobotState
 from autoinsert.robot.joint_control import JointController
@@ -212,6 +212,8 @@ def accuracy_figures(quick: bool = False, seed: int = 1) -> dict[str, object]:
     common = dict(returns=returns, seed=seed, amplitude_deg=15.0, speed_deg_s=10.0, dwell_away_s=1.0, settle_s=2.5)
     pi = repeatability(JointPI, **common)  # type: ignore[arg-type]
     bsc = repeatability(BaseSensorControl, **common)  # type: ignore[arg-type]
+    no_torque_loop = BSCGains(estimate_weight=(0.0,) * 6)  # the same cascade on the position error alone
+    bsc_open = repeatability(lambda: BaseSensorControl(no_torque_loop), **common)  # type: ignore[arg-type]
     acc, g0, g2 = absolute_accuracy(n_poses, n_test, seed=seed)
     targets = plane_targets(n_plane)
     plane = {
@@ -224,6 +226,7 @@ def accuracy_figures(quick: bool = False, seed: int = 1) -> dict[str, object]:
         "repeatability_bsc_rms_mm": round(bsc["rms_mm"], 2),  # type: ignore[arg-type]
         "repeatability_bsc_max_mm": round(bsc["max_mm"], 2),  # type: ignore[arg-type]
         "repeatability_ratio": round(pi["rms_mm"] / bsc["rms_mm"], 2),  # type: ignore[operator]
+        "repeatability_bsc_no_torque_loop_rms_mm": round(bsc_open["rms_mm"], 2),  # type: ignore[arg-type]
         "resolver_limit_rms_mm": round(resolver_limit_rms_mm(pi["q_ref_rad"], default_model().resolver_step_rad), 2),  # type: ignore[arg-type]
         "accuracy_uncorrected_rms_mm": round(acc.uncorrected_rms_mm, 2),
         "accuracy_uncorrected_max_mm": round(acc.uncorrected_max_mm, 2),
