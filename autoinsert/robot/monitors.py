@@ -99,13 +99,6 @@ class MonitorLimits:
             _positive("MonitorLimits", name, getattr(self, name))
 
 
-def repeated(previous: np.ndarray | None, current: np.ndarray) -> np.ndarray:
-    """Which channels read exactly what they read last tick (all False without a previous reading)."""
-    if previous is None:
-        return np.zeros(current.shape, dtype=bool)
-    return np.asarray(previous == current)
-
-
 class ChannelMonitor:
     """Frozen, stuck and saturated channels of one sensor (``name``: ``wrist``, ``base``)."""
 
@@ -114,60 +107,76 @@ class ChannelMonitor:
         self.name = name
         self.limits = limits or MonitorLimits()
         self._full = None if full_scale is None else np.abs(np.asarray(full_scale, dtype=float))
-        self._prev: np.ndarray | None = None
+        self._prev: list[float] | None = None
         self._start(0)
 
     def _start(self, n: int) -> None:
-        """Per-channel state for ``n`` channels (set again at the first reading, which gives ``n``)."""
-        self._run = np.zeros(n, dtype=int)  # ticks in a row it repeated (the run going on)
-        self._changing = np.zeros(n, dtype=int)  # ticks in a row it changed (its noise shows)
-        self._live = np.zeros(n, dtype=bool)  # it had been changing every tick before the run going on
-        self._railed = np.zeros(n, dtype=int)  # ticks in a row at full scale
-        self._repeats = np.zeros(n)  # repeats in the runs that ended (a converter's quantization makes a
-        self._changes = np.zeros(n)  # channel with little noise repeat often): its repeat rate
+        """Per-channel state for ``n`` channels (set again at the first reading, which gives ``n``). Plain
+        lists: a reading has 6-8 channels, where numpy's per-call cost is most of the work."""
+        self._run = [0] * n  # ticks in a row it repeated (the run going on)
+        self._changing = [0] * n  # ticks in a row it changed (its noise shows)
+        self._live = [False] * n  # it had been changing every tick before the run going on
+        self._railed = [0] * n  # ticks in a row at full scale
+        self._repeats = [0.0] * n  # repeats in the runs that ended (a converter's quantization makes a
+        self._changes = [0.0] * n  # channel with little noise repeat often): its repeat rate
 
     def _run_needed(self) -> tuple[np.ndarray, int]:
         """Per channel, the repeats in a row that are a fault, and the same for the whole reading: at least the
         limits, and as many as make the run as unlikely as one in 1e9 (1e12 for the whole reading) at the
         repeat rate each channel has shown: a run checks some 1e5 channel-ticks."""
         lim = self.limits
-        p = (self._repeats + 0.1) / (self._repeats + self._changes + 1.0)  # a float channel: ~0; quantized: ~0.05
+        repeats, changes = np.array(self._repeats), np.array(self._changes)
+        p = (repeats + 0.1) / (repeats + changes + 1.0)  # a float channel: ~0; quantized: ~0.05
         each = np.maximum(lim.stuck_ticks, np.ceil(math.log(1e-9) / np.log(np.minimum(p, 0.999)))).astype(int)
         # the whole reading counts the runs going on too (a source that never changes has no noise to lose);
         # a stuck channel is judged only once it has shown its noise (live), so its own run may not count
-        shown = self._repeats + self._run
-        p_all = (shown + 0.1) / (shown + self._changes + 1.0)
+        shown = repeats + np.array(self._run)
+        p_all = (shown + 0.1) / (shown + changes + 1.0)
         whole = max(lim.frozen_ticks, int(math.ceil(math.log(1e-12) / float(np.log(np.minimum(p_all, 0.999)).sum()))))
         return each, whole
 
     def update(self, values: np.ndarray) -> tuple[str, ...]:
         """The faults this reading shows."""
-        v = np.asarray(values, dtype=float)
+        v = np.asarray(values, dtype=float).tolist()
         lim = self.limits
-        if self._prev is None:
-            self._start(v.size)
-        same = repeated(self._prev, v)
-        self._repeats = self._repeats + np.where(~same, self._run, 0)  # a run of repeats ended
-        self._changes = self._changes + ~same
-        self._run = np.where(same, self._run + 1, 0)
-        # a channel is live once it has changed LIVE_TICKS ticks in a row: it carries noise, so a repeat of it
-        # is a fault (a scripted or noise-free source repeats by design and is never live)
-        self._live = np.where(same, self._live, self._changing + 1 >= LIVE_TICKS)
-        self._changing = np.where(same, 0, self._changing + 1)
-        self._prev = v.copy()
+        prev = self._prev
+        if prev is None:
+            self._start(len(v))
+            same = [False] * len(v)
+        else:
+            same = [a == b for a, b in zip(prev, v)]
+        run, changing, live = self._run, self._changing, self._live
+        for i, s in enumerate(same):
+            if s:
+                run[i] += 1
+            else:
+                self._repeats[i] += run[i]  # a run of repeats ended
+                self._changes[i] += 1.0
+                run[i] = 0
+                # live once it has changed LIVE_TICKS ticks in a row: it carries noise, so a repeat of it is a
+                # fault (a scripted or noise-free source repeats by design and is never live)
+                live[i] = changing[i] + 1 >= LIVE_TICKS
+            changing[i] = 0 if s else changing[i] + 1
+        self._prev = v
         out = []
-        each, whole = self._run_needed()
-        stuck = np.where(self._live, self._run, 0)
-        if int(self._run.min()) >= whole:  # every channel repeated that long: no new reading
-            out.append(f"{self.name}_frozen")
-        elif (stuck >= each).any():
-            out.append(f"{self.name}_stuck ch{int(np.argmax(stuck >= each)) + 1}")
+        # the thresholds are at least the limits: a shorter run than both cannot be a fault
+        if max(run) >= min(lim.frozen_ticks, lim.stuck_ticks):
+            each, whole = self._run_needed()
+            stuck = [r if ok else 0 for r, ok in zip(run, live)]
+            if min(run) >= whole:  # every channel repeated that long: no new reading
+                out.append(f"{self.name}_frozen")
+            else:
+                over_each = [i for i, (r, e) in enumerate(zip(stuck, each)) if r >= e]
+                if over_each:
+                    out.append(f"{self.name}_stuck ch{over_each[0] + 1}")
         if self._full is not None:
-            at_rail = np.abs(v) >= lim.saturation_fraction * self._full
-            self._railed = np.where(at_rail, self._railed + 1, 0)
-            over = np.flatnonzero(self._railed >= lim.saturation_ticks)
-            if over.size:
-                out.append(f"{self.name}_saturated ch{int(over[0]) + 1}")
+            full = self._full.tolist() if self._full.size > 1 else [float(self._full)] * len(v)
+            railed = self._railed
+            for i, x in enumerate(v):
+                railed[i] = railed[i] + 1 if abs(x) >= lim.saturation_fraction * full[i] else 0
+            over = [i for i, r in enumerate(railed) if r >= lim.saturation_ticks]
+            if over:
+                out.append(f"{self.name}_saturated ch{over[0] + 1}")
         return tuple(out)
 
 
