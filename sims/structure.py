@@ -87,7 +87,9 @@ def payload_load(tool_rotation: np.ndarray, com_in_tool_m: np.ndarray, weight_wo
     """The payload's weight as a load on the deflection joints: the :data:`TWIST_AXES` of ``[F; r x F]`` in tool
     axes, about the tool origin."""
     f = np.asarray(tool_rotation, dtype=float).T @ np.asarray(weight_world_n, dtype=float)
-    return np.concatenate([f, np.cross(com_in_tool_m, f)])[list(TWIST_AXES)]
+    r = np.asarray(com_in_tool_m, dtype=float)
+    m = (r[1] * f[2] - r[2] * f[1], r[2] * f[0] - r[0] * f[2], r[0] * f[1] - r[1] * f[0])  # r x f (np.cross is slow)
+    return np.array([*f, *m])[list(TWIST_AXES)]
 
 
 def deflection_torques(

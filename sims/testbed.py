@@ -35,7 +35,7 @@ from autoinsert.robot.urdf import DEFLECTION_JOINTS, PAYLOAD_LINK, PYBULLET_FRAM
 
 from .hydraulics import SERVOVALVE_MAX_A, FrictionParams, HydraulicParams, default_friction
 from .sensors import BaseSensorNoise, WristBridgeModel, quantize_resolver
-from .structure import StructureParams, deflection_torques, lumped_stiffness, modal_damping, payload_load
+from .structure import StructureParams, lumped_stiffness, modal_damping, payload_load
 from .true_arm import ArmErrors, resolver_reading, true_model
 
 __all__ = [
@@ -50,6 +50,8 @@ __all__ = [
 ]
 
 TESTBED_PAYLOADS = ("plate", "empty", "heavy")
+#: the lumped structure's stiffness and damping are worked out again once a joint has turned this far [rad]
+STRUCTURE_REFRESH_RAD = 1e-3
 
 
 @dataclass(frozen=True)
@@ -248,6 +250,7 @@ class PybulletTestbed(LifecycleMachine):
         names = {pb.getJointInfo(self._arm, j, physicsClientId=c)[12].decode(): j for j in range(pb.getNumJoints(self._arm, physicsClientId=c))}
         self._joints = [names[j.name] for j in self.model.joints]
         self._payload_inertia: np.ndarray | None = None
+        self._structure_q: np.ndarray | None = None
         self._deflect = [names[f"{n}_link"] for n in DEFLECTION_JOINTS] if compliant else []  # by child link
         if self._deflect:  # passive: pybullet's default velocity motors off, the structure drives them
             pb.setJointMotorControlArray(self._arm, self._deflect, pb.VELOCITY_CONTROL, forces=[0.0] * len(self._deflect),
@@ -408,13 +411,13 @@ class PybulletTestbed(LifecycleMachine):
         pb.stepSimulation(physicsClientId=c)
 
     def _drive_structure(self) -> None:
-        """The lumped structure's spring and damping on the deflection joints (sims/structure.py)."""
+        """The lumped structure's spring and damping on the deflection joints: structure.deflection_torques in
+        plain floats (three joints a physics step: numpy's per-call cost would be most of it)."""
         c, arm = self._client, self._arm
         states = pb.getJointStates(arm, self._deflect, physicsClientId=c)
-        q = np.array([st[0] for st in states])
-        v = np.array([st[1] for st in states])
-        tau = deflection_torques(q, v, self._stiffness, self._damping, self._static_load)
-        pb.setJointMotorControlArray(arm, self._deflect, pb.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=c)
+        x = [st[0] for st in states] + [st[1] for st in states]
+        tau = [-load - sum(g * xj for g, xj in zip(row, x)) for load, row in zip(self._static_load_l, self._gains_l)]
+        pb.setJointMotorControlArray(arm, self._deflect, pb.TORQUE_CONTROL, forces=tau, physicsClientId=c)
 
     def _contacts(self) -> tuple[np.ndarray, tuple[tuple[np.ndarray, np.ndarray, float], ...]]:
         """Contact forces on the payload: points (base frame) and forces acting on the plate."""
@@ -497,17 +500,23 @@ class PybulletTestbed(LifecycleMachine):
         return tau, np.concatenate([w_b.linear, w_b.angular]), load
 
     def _update_structure(self, q: np.ndarray) -> None:
-        """The structure's stiffness and static load at the arm's pose (once a tick; kin updated at ``q``)."""
+        """The structure's static load at the arm's pose, every tick, and its stiffness and damping once the
+        arm has turned a joint by :data:`STRUCTURE_REFRESH_RAD` since they were worked out (they change with
+        the pose as slowly as the Jacobian; ``self._truth_kin`` updated at ``q``)."""
         kin = self._truth_kin
-        J = pin.computeFrameJacobian(kin.pin_model, kin.data, q, self._tool_fid, pin.LOCAL)
         structure = self.config.structure
         assert structure is not None and self._payload is not None
-        self._stiffness = lumped_stiffness(J, self._errors_arrays.joint_compliance_rad_per_nm)
-        if self._payload_inertia is None:  # the payload's spatial inertia at the tool origin, tool axes
-            p = self._payload
-            self._payload_inertia = pin.Inertia(p.mass_kg, np.asarray(p.com_m), np.asarray(p.inertia_kgm2)).matrix()
-        self._damping = modal_damping(self._stiffness, self._payload_inertia, structure.damping_ratio)
+        if self._structure_q is None or float(np.max(np.abs(q - self._structure_q))) > STRUCTURE_REFRESH_RAD:
+            J = pin.computeFrameJacobian(kin.pin_model, kin.data, q, self._tool_fid, pin.LOCAL)
+            self._stiffness = lumped_stiffness(J, self._errors_arrays.joint_compliance_rad_per_nm)
+            if self._payload_inertia is None:  # the payload's spatial inertia at the tool origin, tool axes
+                p = self._payload
+                self._payload_inertia = pin.Inertia(p.mass_kg, np.asarray(p.com_m), np.asarray(p.inertia_kgm2)).matrix()
+            self._damping = modal_damping(self._stiffness, self._payload_inertia, structure.damping_ratio)
+            self._gains_l = np.hstack([self._stiffness, self._damping]).tolist()  # rows [K | D] for (q, v)
+            self._structure_q = q.copy()
         self._static_load = payload_load(kin.data.oMf[self._tool_fid].rotation, self._payload_com, self._payload_weight)
+        self._static_load_l = self._static_load.tolist()
 
     def _wrist_wrench(self, q: np.ndarray, f_contact_world: pin.Force) -> np.ndarray:
         """True wrench the payload exerts on the wrist sensor, sensor axes, about its origin (quasi-static)."""
