@@ -622,9 +622,12 @@ def _run_case(rig: _Rig, ci: int, case: ContactCase, cfg: BenchConfig, rng: np.r
         for n in cfg.windows:
             reading = calibration.read(base_b[:n] + contact_b)
             cw = rig.gravity.contact_wrench(reading, q_meas)
+            t0 = time.thread_time()
             e = estimator.estimate(cw, believed)
+            cpu_ms = (time.thread_time() - t0) * 1e3
             row: dict[str, Any] = dict(case=ci, family=case.family, location=case.location, multi=case.multi,
-                                       force_n=force, window=n, kind=e.kind, multi_cause=e.multi_cause)
+                                       force_n=force, window=n, kind=e.kind, multi_cause=e.multi_cause,
+                                       estimate_cpu_ms=cpu_ms)
             if not case.multi:
                 p_true = true_pts_p[0]
                 if e.kind == "point":
@@ -670,6 +673,12 @@ def _count(items: Iterable[Any]) -> dict[str, int]:
     for x in items:
         out[str(x)] = out.get(str(x), 0) + 1
     return out
+
+
+def _percentiles(ms: list[float]) -> dict[str, float]:
+    """CPU per estimate [ms]: what the control loop would pay to run it inline (issue 17: p99 <= 2 ms)."""
+    return {k: round(float(np.percentile(ms, q)), 3) for k, q in (("p50", 50), ("p90", 90), ("p99", 99))} | \
+        {"max": round(max(ms), 3), "n": len(ms)}
 
 
 def _summarise(rows: list[dict[str, Any]], cases: list[ContactCase], cfg: BenchConfig, cal: Any, wall: float) -> dict[str, Any]:
@@ -718,6 +727,7 @@ def _summarise(rows: list[dict[str, Any]], cases: list[ContactCase], cfg: BenchC
         "by_location": by_location,
         "by_family": by_family,
         "multi_causes": causes,
+        "estimate_cpu_ms": _percentiles([r["estimate_cpu_ms"] for r in rows]),
         "sweep": table,
         "cases": {"single": sum(not c.multi for c in cases), "multi": sum(c.multi for c in cases),
                   "families": {f: sum(c.family == f for c in cases) for f in sorted({c.family for c in cases})}},

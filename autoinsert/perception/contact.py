@@ -125,7 +125,7 @@ class OrientedBox:
     def distance(self, p: np.ndarray) -> float:
         """Distance [m] from ``p`` to the box (0 inside)."""
         o = self.local(p)
-        return float(np.linalg.norm(o - np.clip(o, -self.half, self.half)))
+        return _norm(o - _clip(o, -self.half, self.half))
 
     def fcl_object(self) -> Any:
         import fcl
@@ -158,7 +158,18 @@ class BoxSet(tuple):
         """Distance [m] from ``p`` to each box (0 inside)."""
         R, c, h, _ = self.arrays
         o = np.einsum("nji,nj->ni", R, np.asarray(p, dtype=float)[None, :] - c)
-        return np.linalg.norm(o - np.clip(o, -h, h), axis=1)
+        d = o - np.minimum(np.maximum(o, -h), h)  # np.clip and np.linalg.norm, without their per-call cost
+        return np.sqrt(np.add.reduce(d * d, axis=1))
+
+
+def _clip(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """``np.clip(x, lo, hi)`` (the same values) without its per-call cost, which on 3-vectors is most of it."""
+    return np.minimum(np.maximum(x, lo), hi)
+
+
+def _norm(x: np.ndarray) -> float:
+    """``float(np.linalg.norm(x))`` of a vector (the same value: the square root of its dot with itself)."""
+    return math.sqrt(float(x.dot(x)))
 
 
 def boxes_in_frame(boxes: Sequence[Any], T: np.ndarray | None = None) -> BoxSet:
@@ -430,7 +441,7 @@ def _escape_points(ql: np.ndarray, b: OrientedBox, free: Sequence[int], boxes: S
                 c = ql.copy()
                 c[free[0]], c[free[1]] = v0, v1
                 out.append(c)
-    return [np.clip(c, -b.half, b.half) for c in out]
+    return [_clip(c, -b.half, b.half) for c in out]
 
 
 def _box_features(p: np.ndarray, k: int, boxes: Sequence[OrientedBox], reach: float) -> list[_Feature]:
@@ -447,10 +458,10 @@ def _box_features(p: np.ndarray, k: int, boxes: Sequence[OrientedBox], reach: fl
         for axes in itertools.combinations(range(3), n_fixed):
             free = [i for i in range(3) if i not in axes]
             for signs in itertools.product((1, -1), repeat=n_fixed):
-                ql = np.clip(o, -b.half, b.half)
+                ql = _clip(o, -b.half, b.half)
                 for a, sg in zip(axes, signs):
                     ql[a] = sg * b.half[a]
-                if float(np.linalg.norm(ql - o)) > reach:
+                if _norm(ql - o) > reach:
                     continue
 
                 def exposed(c: np.ndarray, axes: tuple[int, ...] = axes, signs: tuple[int, ...] = signs) -> bool:
@@ -464,8 +475,8 @@ def _box_features(p: np.ndarray, k: int, boxes: Sequence[OrientedBox], reach: fl
                     found = [c for c in _escape_points(ql, b, free, boxes, k) if exposed(c)]
                     if not found:
                         continue
-                    ql = min(found, key=lambda c: float(np.linalg.norm(c - o)))
-                dist = float(np.linalg.norm(ql - o))
+                    ql = min(found, key=lambda c: _norm(c - o))
+                dist = _norm(ql - o)
                 if dist > reach:
                     continue
                 direction = b.rotation[:, free[0]] if n_fixed == 2 else None
