@@ -116,3 +116,17 @@ def test_a_push_on_the_payload_must_be_a_finite_force():
     tb = _locked(None)
     with pytest.raises(ValueError, match="finite 3-vector"):
         tb.push_payload(np.array([np.nan, 0.0, 0.0]))
+
+
+def test_the_testbed_drives_the_deflection_joints_with_the_structures_torques(monkeypatch):
+    """Its plain-float loop gives what :func:`deflection_torques` gives for the joints' state."""
+    import pybullet as pb
+
+    tb = _locked(StructureParams())
+    x = np.array([2e-4, -1e-4, 3e-4, 0.01, -0.02, 0.005])  # (q, v) of the three deflection joints
+    monkeypatch.setattr(pb, "getJointStates", lambda *a, **k: [(x[i], x[i + 3], None, 0.0) for i in range(3)])
+    sent = {}
+    monkeypatch.setattr(pb, "setJointMotorControlArray", lambda *a, forces, **k: sent.setdefault("tau", forces))
+    tb._drive_structure()
+    expected = deflection_torques(x[:3], x[3:], tb._stiffness, tb._damping, tb._static_load)
+    np.testing.assert_allclose(sent["tau"], expected, rtol=1e-12, atol=1e-9)
