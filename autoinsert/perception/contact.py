@@ -161,6 +161,24 @@ class BoxSet(tuple):
         d = o - np.minimum(np.maximum(o, -h), h)  # np.clip and np.linalg.norm, without their per-call cost
         return np.sqrt(np.add.reduce(d * d, axis=1))
 
+    def extents_in(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Each box's extent (lower and upper corners, (n, 3)) along the axes of box ``k``, in its local
+        coordinates: worked out once per ``k``."""
+        cache = self.__dict__.setdefault("_extents", {})
+        if k not in cache:
+            b, corners = self[k], self.arrays[3]
+            local = [(corners[j] - b.centre) @ b.rotation for j in range(len(self))]
+            cache[k] = (np.array([v.min(axis=0) for v in local]), np.array([v.max(axis=0) for v in local]))
+        return cache[k]
+
+    def distances_many(self, points: np.ndarray) -> np.ndarray:
+        """:meth:`distances` of each of ``points`` (m, 3): (m, n), in one call (the same values element by
+        element: tests/perception/test_contact_geometry.py)."""
+        R, c, h, _ = self.arrays
+        o = np.einsum("nji,mnj->mni", R, np.asarray(points, dtype=float)[:, None, :] - c[None, :, :])
+        d = o - np.minimum(np.maximum(o, -h), h)
+        return np.sqrt(np.add.reduce(d * d, axis=2))
+
 
 def _clip(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """``np.clip(x, lo, hi)`` (the same values) without its per-call cost, which on 3-vectors is most of it."""
@@ -414,6 +432,32 @@ def surface_groups(boxes: Sequence[OrientedBox]) -> dict[str, str]:
     return out
 
 
+def _exposed_many(features: Sequence[tuple[np.ndarray, tuple[int, ...], tuple[int, ...]]], b: OrientedBox,
+                  boxes: Sequence[OrientedBox], own: int) -> list[bool]:
+    """:func:`_exposed_face_point` (a face: one fixed axis) or :func:`_clean` (an edge or a vertex) of each
+    ``(box-local point, fixed axes, their signs)`` of box ``b`` (``boxes[own]``), in one distance query."""
+    if not features:
+        return []
+    probes, tols = [], []
+    for q_l, axes, signs in features:
+        if len(axes) == 1:  # _exposed_face_point's probe, just outside the face
+            t = -np.sign(q_l) * 1e-4
+            t[axes[0]] = 0.0
+            probe = q_l + t
+            probe[axes[0]] = signs[0] * (b.half[axes[0]] + 1e-4)
+            probes.append(probe)
+            tols.append(1e-9)
+        else:
+            probes.append(q_l)
+            tols.append(_CLEAN_TOL)
+    world = np.einsum("ij,mj->mi", b.rotation, np.array(probes)) + b.centre  # b.world of each, in one call
+    d = _as_set(boxes).distances_many(world)
+    d[:, own] = np.inf
+    if d.shape[1] == 0:
+        return [True] * len(features)
+    return [bool(m > tol) for m, tol in zip(d.min(axis=1), tols)]
+
+
 def _escape_points(ql: np.ndarray, b: OrientedBox, free: Sequence[int], boxes: Sequence[OrientedBox], own: int) -> list[np.ndarray]:
     """Points of a face or an edge of ``b`` (local coordinates) just past the boxes that cover ``ql``.
 
@@ -422,14 +466,12 @@ def _escape_points(ql: np.ndarray, b: OrientedBox, free: Sequence[int], boxes: S
     the caller keeps the nearest that is exposed.
     """
     out = []
-    all_corners = _as_set(boxes).arrays[3]
-    for j in range(len(boxes)):
-        if j == own:
-            continue
-        local = (all_corners[j] - b.centre) @ b.rotation
-        lo, hi = local.min(axis=0), local.max(axis=0)
-        if np.any(ql[list(free)] < lo[list(free)] - 1e-6) or np.any(ql[list(free)] > hi[list(free)] + 1e-6):
-            continue  # does not cover this point along the feature
+    los, his = _as_set(boxes).extents_in(own)
+    q = ql[free]
+    covering = np.all((q >= los[:, free] - 1e-6) & (q <= his[:, free] + 1e-6), axis=1)
+    covering[own] = False
+    for j in np.flatnonzero(covering).tolist():  # the boxes that cover this point along the feature
+        lo, hi = los[j], his[j]
         options: list[list[float]] = [[lo[f] - 1e-5, hi[f] + 1e-5] for f in free]
         for f, opts in zip(free, options):
             for v in opts:
@@ -454,33 +496,31 @@ def _box_features(p: np.ndarray, k: int, boxes: Sequence[OrientedBox], reach: fl
     b = boxes[k]
     o = b.local(p)
     out = []
+    near = []  # the features within reach, nearest points first-tested for exposure in one call
     for n_fixed in (1, 2, 3):
         for axes in itertools.combinations(range(3), n_fixed):
-            free = [i for i in range(3) if i not in axes]
             for signs in itertools.product((1, -1), repeat=n_fixed):
                 ql = _clip(o, -b.half, b.half)
                 for a, sg in zip(axes, signs):
                     ql[a] = sg * b.half[a]
-                if _norm(ql - o) > reach:
-                    continue
-
-                def exposed(c: np.ndarray, axes: tuple[int, ...] = axes, signs: tuple[int, ...] = signs) -> bool:
-                    if len(axes) == 1:
-                        return _exposed_face_point(c, b, axes[0], signs[0], boxes, k)
-                    return _clean(b.world(c), boxes, k)
-
-                if not exposed(ql):
-                    if not free:
-                        continue
-                    found = [c for c in _escape_points(ql, b, free, boxes, k) if exposed(c)]
-                    if not found:
-                        continue
-                    ql = min(found, key=lambda c: _norm(c - o))
-                dist = _norm(ql - o)
-                if dist > reach:
-                    continue
-                direction = b.rotation[:, free[0]] if n_fixed == 2 else None
-                out.append(_Feature(k, tuple(zip(axes, signs)), dist, b.world(ql), direction))
+                if _norm(ql - o) <= reach:
+                    near.append((axes, signs, ql))
+    first = _exposed_many([(ql, axes, signs) for axes, signs, ql in near], b, boxes, k)
+    for (axes, signs, ql), exposed in zip(near, first):
+        free = [i for i in range(3) if i not in axes]
+        if not exposed:
+            if not free:
+                continue
+            escapes = _escape_points(ql, b, free, boxes, k)
+            found = [c for c, ok in zip(escapes, _exposed_many([(c, axes, signs) for c in escapes], b, boxes, k)) if ok]
+            if not found:
+                continue
+            ql = min(found, key=lambda c: _norm(c - o))
+        dist = _norm(ql - o)
+        if dist > reach:
+            continue
+        direction = b.rotation[:, free[0]] if len(axes) == 2 else None
+        out.append(_Feature(k, tuple(zip(axes, signs)), dist, b.world(ql), direction))
     return out
 
 
