@@ -82,7 +82,7 @@ class MonitorLimits:
     overrun_periods: float = 1.5  # a period longer than this many nominal ones
     jump_margin_counts: int = 3  # resolver counts beyond what the top speed allows in one period
     motion_window_ticks: int = 3  # joint motion is compared with what the valves allow over this many ticks
-    motion_margin_counts: int = 2  # motion beyond that by more than this many counts ...
+    motion_margin_counts: int = 2  # motion beyond that by more than this many counts (12-bit ones: below) ...
     motion_margin_speed: float = 0.05  # ... plus this fraction of the joint's top speed (load droop) is a fault
     lag_volts: float = 9.0  # a valve command this strong ...
     lag_ticks: int = 40  # ... for this many ticks without the joint moving its way: not following
@@ -187,6 +187,10 @@ class JointMonitor:
         self.limits = lim = limits or MonitorLimits()
         self.period_s = period_s
         self._count_rad = 2.0 * math.pi / model.resolver_counts_per_rev
+        # the motion margin is a slip of the joint, not a reading: in counts of the Titan II's 12-bit converters,
+        # which finer ones (the 16-bit upgrade) read as more counts (fault-free 16-bit pybullet trials moved a
+        # joint 43 of their counts against its valve)
+        self._margin_rad = lim.motion_margin_counts * max(self._count_rad, 2.0 * math.pi / 4096)
         speed = np.array([j.max_speed_rad_s for j in model.joints])
         self._max_step_rad = (np.ceil(speed * period_s / self._count_rad) + lim.jump_margin_counts) * self._count_rad
         self._prev_q: np.ndarray | None = None
@@ -233,7 +237,7 @@ class JointMonitor:
         p_hi = sum(w[2] for w in self._window)
         unexplained = d - np.clip(d, p_lo, p_hi)
         out = []
-        margin = lim.motion_margin_counts * self._count_rad + lim.motion_margin_speed * reach * len(self._window)
+        margin = self._margin_rad + lim.motion_margin_speed * reach * len(self._window)
         bad = np.flatnonzero(np.abs(unexplained) > margin + 1e-12)
         if bad.size:
             j = int(bad[0])

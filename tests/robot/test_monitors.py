@@ -164,3 +164,24 @@ def test_a_bias_under_the_limit_passes():
 def test_limits_name_the_bad_field(field, value):
     with pytest.raises(ValueError, match=f"MonitorLimits.{field}"):
         MonitorLimits(**{field: value})
+
+
+@pytest.mark.parametrize("slip_mrad, fault", [(5.0, False), (8.0, True)])
+def test_the_slip_margin_is_in_12_bit_counts_with_16_bit_resolvers(slip_mrad, fault):
+    """A slip of a joint against its (closed) valve is judged in radians: 2 counts of the 12-bit converters
+    (3.07 mrad) plus the load droop (2.9 mrad for joint 3 over the window), whatever the converters' resolution.
+    With the margin in 16-bit counts (0.19 mrad) the 5 mrad slip, 52 of those counts, was a fault."""
+    from dataclasses import replace
+
+    model = replace(MODEL, resolver_counts_per_rev=2 ** 16)
+    count = 2.0 * math.pi / 2 ** 16
+    jm = JointMonitor(model, 0.01)
+    q = np.zeros(6)
+    found = []
+    for k in range(20):
+        if k == 10:
+            q = q + np.array([0, 0, slip_mrad * 1e-3, 0, 0, 0])
+        found.extend(jm.update(0.01 * k, np.round(q / count) * count, np.zeros(6)))
+    assert bool(found) is fault
+    if fault:
+        assert found[0].startswith("joint_uncommanded j3 +")
