@@ -363,15 +363,14 @@ def _clean(q: np.ndarray, boxes: Sequence[OrientedBox], own: int) -> bool:
     return bool(np.min(d) > _CLEAN_TOL) if len(d) else True
 
 
-def _exposed_face_point(q_l: np.ndarray, b: OrientedBox, axis: int, sign: int, boxes: Sequence[OrientedBox], own: int) -> bool:
-    """Whether the face point (box-local ``q_l``) is on the union's surface: just outside it is free space."""
+def _face_probe(q_l: np.ndarray, b: OrientedBox, axis: int, sign: int) -> np.ndarray:
+    """The point (box-local) whose freedom tells whether the face point ``q_l`` is on the union's surface: just
+    outside the face, nudged 0.1 mm towards the face's middle."""
     t = -np.sign(q_l) * 1e-4
     t[axis] = 0.0
     probe = q_l + t
     probe[axis] = sign * (b.half[axis] + 1e-4)
-    d = _as_set(boxes).distances(b.world(probe))
-    d[own] = np.inf
-    return bool(np.min(d) > 1e-9)
+    return probe
 
 
 def _face_rect_distance(a: OrientedBox, fa: tuple[int, int], b: OrientedBox, fb: tuple[int, int]) -> float:
@@ -434,18 +433,15 @@ def surface_groups(boxes: Sequence[OrientedBox]) -> dict[str, str]:
 
 def _exposed_many(features: Sequence[tuple[np.ndarray, tuple[int, ...], tuple[int, ...]]], b: OrientedBox,
                   boxes: Sequence[OrientedBox], own: int) -> list[bool]:
-    """:func:`_exposed_face_point` (a face: one fixed axis) or :func:`_clean` (an edge or a vertex) of each
-    ``(box-local point, fixed axes, their signs)`` of box ``b`` (``boxes[own]``), in one distance query."""
+    """Is each ``(box-local point, fixed axes, their signs)`` of box ``b`` (``boxes[own]``) on the union's
+    surface, in one distance query: a face point (one fixed axis) when its :func:`_face_probe` is free space, an
+    edge or a vertex point when it is :func:`_clean`."""
     if not features:
         return []
     probes, tols = [], []
     for q_l, axes, signs in features:
-        if len(axes) == 1:  # _exposed_face_point's probe, just outside the face
-            t = -np.sign(q_l) * 1e-4
-            t[axes[0]] = 0.0
-            probe = q_l + t
-            probe[axes[0]] = signs[0] * (b.half[axes[0]] + 1e-4)
-            probes.append(probe)
+        if len(axes) == 1:
+            probes.append(_face_probe(q_l, b, axes[0], signs[0]))
             tols.append(1e-9)
         else:
             probes.append(q_l)

@@ -3,7 +3,7 @@
 import numpy as np
 
 from autoinsert.fixture import PlateGeometry, ReceptacleGeometry
-from autoinsert.perception.contact import _CLEAN_TOL, _clean, _exposed_face_point, _exposed_many, boxes_in_frame
+from autoinsert.perception.contact import _CLEAN_TOL, _clean, _exposed_many, _face_probe, boxes_in_frame
 
 
 def _boxes():
@@ -20,6 +20,13 @@ def test_distances_of_many_points_are_those_of_each_point_bit_for_bit():
         assert many.shape == (200, len(boxes)) and np.all(many >= 0.0)
 
 
+def _face_free(q, b, axis, sign, boxes, own):
+    """The one-point test: a face point is exposed when the point just outside it touches no other box."""
+    d = boxes.distances(b.world(_face_probe(q, b, axis, sign)))
+    d[own] = np.inf
+    return bool(np.min(d) > 1e-9)
+
+
 def test_the_batched_exposure_test_decides_as_the_face_and_clean_tests_do():
     rng = np.random.default_rng(1)
     seen = set()
@@ -31,7 +38,7 @@ def test_the_batched_exposure_test_decides_as_the_face_and_clean_tests_do():
                 axis, sign = int(rng.integers(3)), int(rng.choice((-1, 1)))
                 q[axis] = sign * b.half[axis]
                 features.append((q.copy(), (axis,), (sign,)))
-                expected.append(_exposed_face_point(q, b, axis, sign, boxes, k))
+                expected.append(_face_free(q, b, axis, sign, boxes, k))
                 edge = q.copy()
                 other = (axis + 1) % 3
                 edge[other] = b.half[other]
