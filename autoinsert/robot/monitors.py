@@ -119,6 +119,8 @@ class ChannelMonitor:
         self._railed = [0] * n  # ticks in a row at full scale
         self._repeats = [0.0] * n  # repeats in the runs that ended (a converter's quantization makes a
         self._changes = [0.0] * n  # channel with little noise repeat often): its repeat rate
+        full = self._full
+        self._full_l = None if full is None else np.broadcast_to(full, (n,)).tolist()  # a scale for each channel
 
     def _run_needed(self) -> tuple[np.ndarray, int]:
         """Per channel, the repeats in a row that are a fault, and the same for the whole reading: at least the
@@ -169,8 +171,8 @@ class ChannelMonitor:
                 over_each = [i for i, (r, e) in enumerate(zip(stuck, each)) if r >= e]
                 if over_each:
                     out.append(f"{self.name}_stuck ch{over_each[0] + 1}")
-        if self._full is not None:
-            full = self._full.tolist() if self._full.size > 1 else [float(self._full)] * len(v)
+        full = self._full_l
+        if full is not None:
             railed = self._railed
             for i, x in enumerate(v):
                 railed[i] = railed[i] + 1 if abs(x) >= lim.saturation_fraction * full[i] else 0
