@@ -515,8 +515,8 @@ class PybulletTestbed(LifecycleMachine):
             self._damping = modal_damping(self._stiffness, self._payload_inertia, structure.damping_ratio)
             self._gains_l = np.hstack([self._stiffness, self._damping]).tolist()  # rows [K | D] for (q, v)
             self._structure_q = q.copy()
-        self._static_load = payload_load(kin.data.oMf[self._tool_fid].rotation, self._payload_com, self._payload_weight)
-        self._static_load_l = self._static_load.tolist()
+        self._static_load_l = payload_load(kin.data.oMf[self._tool_fid].rotation, self._payload_com,
+                                           self._payload_weight).tolist()
 
     def _wrist_wrench(self, q: np.ndarray, f_contact_world: pin.Force) -> np.ndarray:
         """True wrench the payload exerts on the wrist sensor, sensor axes, about its origin (quasi-static)."""

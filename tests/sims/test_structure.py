@@ -128,5 +128,5 @@ def test_the_testbed_drives_the_deflection_joints_with_the_structures_torques(mo
     sent = {}
     monkeypatch.setattr(pb, "setJointMotorControlArray", lambda *a, forces, **k: sent.setdefault("tau", forces))
     tb._drive_structure()
-    expected = deflection_torques(x[:3], x[3:], tb._stiffness, tb._damping, tb._static_load)
+    expected = deflection_torques(x[:3], x[3:], tb._stiffness, tb._damping, np.array(tb._static_load_l))
     np.testing.assert_allclose(sent["tau"], expected, rtol=1e-12, atol=1e-9)
